@@ -1,0 +1,30 @@
+# Sourced by scripts/test and scripts/demo: create or refresh .venv and install the project.
+# Kept idempotent and quick: the install is skipped while pyproject.toml is unchanged.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+PY="${SM_PYTHON:-python3.11}"
+command -v "$PY" >/dev/null 2>&1 || PY=python3
+VENV="$ROOT/.venv"
+STAMP="$VENV/.sm_setup_stamp"
+
+if [ ! -x "$VENV/bin/python" ]; then
+  echo "[setup] creating $VENV with $($PY --version)"
+  "$PY" -m venv "$VENV"
+fi
+VPY="$VENV/bin/python"
+
+want="$(cat "$ROOT/pyproject.toml" "$ROOT/scripts/_setup.sh" | sha256sum | cut -d' ' -f1)"
+have="$(cat "$STAMP" 2>/dev/null || true)"
+if [ "$want" != "$have" ]; then
+  "$VPY" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
+  # torch first: on this machine 'torch==2.13.0' resolves to a CPU build already on disk.
+  # Elsewhere the same pin (or SM_TORCH_SPEC, e.g. a CUDA build) comes from the index; the
+  # project itself accepts any torch>=2.2, so a GPU build already installed is kept.
+  if ! "$VPY" -c "import torch" >/dev/null 2>&1; then
+    echo "[setup] installing ${SM_TORCH_SPEC:-torch==2.13.0}"
+    "$VPY" -m pip install -q "${SM_TORCH_SPEC:-torch==2.13.0}"
+  fi
+  echo "[setup] installing the project and its test extra"
+  "$VPY" -m pip install -q -e "$ROOT[test]"
+  echo "$want" > "$STAMP"
+fi
