@@ -1,0 +1,25 @@
+"""One seed decides everything: SeedSequence(seed) spawned into independent named streams."""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .errors import check_seed
+
+
+class Streams(NamedTuple):
+    world: np.random.Generator        # world parameters (polynomials, objects, colours)
+    motor: np.random.Generator        # motor draws of the exploration
+    translation: np.random.Generator  # environment translations of the exploration
+
+
+def streams(seed: int) -> Streams:
+    """Three independent generators from ``np.random.SeedSequence(seed).spawn(3)``.
+
+    Always the same order (world, motor, translation), so a seed names the same streams
+    wherever it is used (the world and the exploration take their own stream each).
+    """
+    seed = check_seed(seed)
+    ss = np.random.SeedSequence(seed).spawn(3)
+    return Streams(*(np.random.Generator(np.random.PCG64(s)) for s in ss))
