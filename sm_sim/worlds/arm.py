@@ -41,7 +41,8 @@ class ArmWorld(World):
       circles (pymunk.Circle); kind uniform, size (circumradius / radius) uniform in
       ``object_size`` (0.5..1.5), random rotation, position uniform such that the object lies
       fully inside the room (objects may overlap each other and the arm base), colour uniform
-      RGB in [0, 1]. The room is drawn from the seed's world stream, so "arm" and "arm_rgb"
+      RGB in [0, 1]. ``objects=[{"kind", "center", "size", "angle", "colour"}, ...]`` replaces
+      the random objects by given ones (tests, pictures). The room is drawn from the seed's world stream, so "arm" and "arm_rgb"
       with the same seed share the same room.
     * The arm base sits at the room centre at zero translation. Joint angles (relative, each in
       [-pi, pi]) are accumulated: p = sum_i L_i (cos(a1+..+ai), sin(a1+..+ai)). A translation t
@@ -66,7 +67,7 @@ class ArmWorld(World):
                  segment_lengths: Sequence[float] = (1.0, 1.0, 1.0), n_rays: int = 10, n_pixels: int = 16,
                  fov_deg: float = 360.0, max_range: float | None = None, n_objects: tuple = (3, 8),
                  object_size: tuple = (0.5, 1.5), translation_amplitude: float | None = None,
-                 chunk_size: int = 1024):
+                 chunk_size: int = 1024, objects: Sequence[dict] | None = None):
         if sensor not in ("distance", "rgb"):
             raise SimConfigError("sensor", sensor, "must be one of distance, rgb")
         self.sensor = sensor
@@ -111,21 +112,51 @@ class ArmWorld(World):
         self.ray_angles = ang
         self.ray_dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
 
+        self._fixed_objects = None if objects is None else self._check_objects(objects)
         self._build_room(streams(seed).world)
         self._precompute()
 
     # -- room ---------------------------------------------------------------------------
+    def _check_objects(self, objects: Sequence[dict]) -> list[dict]:
+        out = []
+        for i, o in enumerate(objects):
+            try:
+                kind = o["kind"]
+                cx, cy = (float(x) for x in o["center"])
+                size = float(o["size"])
+                angle = float(o.get("angle", 0.0))
+                colour = [float(c) for c in o.get("colour", (0.5, 0.5, 0.5))]
+            except (KeyError, TypeError, ValueError):
+                raise SimConfigError(f"objects[{i}]", o, "must be a dict with kind, center (x, y), size"
+                                     " and optional angle, colour (r, g, b)") from None
+            if kind not in OBJECT_KINDS:
+                raise SimConfigError(f"objects[{i}].kind", kind, f"must be one of {', '.join(OBJECT_KINDS)}")
+            if not (math.isfinite(size) and size > 0):
+                raise SimConfigError(f"objects[{i}].size", o["size"], "must be a positive finite number")
+            if len(colour) != 3 or not all(0.0 <= c <= 1.0 for c in colour):
+                raise SimConfigError(f"objects[{i}].colour", o.get("colour"), "must be 3 values in [0, 1]")
+            if not all(math.isfinite(v) for v in (cx, cy, angle)):
+                raise SimConfigError(f"objects[{i}]", o, "center and angle must be finite")
+            out.append((kind, cx, cy, size, angle, np.array(colour)))
+        return out
+
     def _build_room(self, rng: np.random.Generator) -> None:
         h = self.half
-        lo, hi = self.n_objects_range
-        count = int(rng.integers(lo, hi + 1))
+        if self._fixed_objects is not None:
+            drawn = self._fixed_objects
+        else:
+            lo, hi = self.n_objects_range
+            count = int(rng.integers(lo, hi + 1))
+            drawn = []
+            for _ in range(count):
+                kind = OBJECT_KINDS[int(rng.integers(0, 3))]
+                size = float(rng.uniform(*self.object_size_range))
+                cx, cy = rng.uniform(-h + size, h - size, 2)
+                angle = float(rng.uniform(0.0, 2 * math.pi))
+                colour = rng.uniform(0.0, 1.0, 3)
+                drawn.append((kind, float(cx), float(cy), size, angle, colour))
         self.objects: list[dict] = []
-        for _ in range(count):
-            kind = OBJECT_KINDS[int(rng.integers(0, 3))]
-            size = float(rng.uniform(*self.object_size_range))
-            cx, cy = rng.uniform(-h + size, h - size, 2)
-            angle = float(rng.uniform(0.0, 2 * math.pi))
-            colour = rng.uniform(0.0, 1.0, 3)
+        for kind, cx, cy, size, angle, colour in drawn:
             obj = {"kind": kind, "center": [float(cx), float(cy)], "size": size, "angle": angle,
                    "colour": [float(c) for c in colour]}
             if kind != "circle":
