@@ -213,6 +213,9 @@ class Exploration:
             have += len(sel)
             if bar is not None:
                 bar.update(len(sel))
+            if have == 0 and self.attempted - attempted0 >= 200_000:
+                raise SimConfigError("n_valid", n_valid, f"no valid transition in {self.attempted - attempted0} "
+                                     f"attempted pairs: the world {w.name!r} leaves the sensor no free space")
         if bar is not None:
             bar.close()
         n_s = w.sensation_size

@@ -139,3 +139,11 @@ def test_collect_zero_and_progress():
     assert len(b) == 0 and b.attempted == 0 and b.s_t.shape == (0, 4)
     b = e.collect(10, progress=True)
     assert len(b) == 10
+
+
+def test_collect_gives_up_when_nothing_is_valid():
+    from sm_sim import SimConfigError
+    # one huge circle covering the whole arm workspace, no translation: every state invalid
+    w = make_world("arm", 0, objects=[{"kind": "circle", "center": (0.0, 0.0), "size": 4.0}])
+    with pytest.raises(SimConfigError, match=r"^n_valid=5: no valid transition"):
+        Exploration(w, "MM", 0).collect(5)
