@@ -8,10 +8,10 @@ independent networks in one batched computation.
 Initialisation (per member, from its own ``torch.Generator`` seeded with the
 member's seed, on CPU, so it does not depend on the device or on K):
 
-* ``activation="selu"``: LeCun normal weights ``N(0, 1/fan_in)`` and zero bias,
+* ``init="lecun"`` (default with SELU): LeCun normal weights ``N(0, 1/fan_in)`` and zero bias,
   the initialisation SELU's self-normalising property assumes
   (Klambauer et al. 2017).
-* ``activation="relu"``: PyTorch's default ``nn.Linear`` scheme,
+* ``init="torch"`` (default with ReLU): PyTorch's default ``nn.Linear`` scheme,
   weight and bias ``U(-1/sqrt(fan_in), 1/sqrt(fan_in))``.
 
 Draw order per member: for each layer of Net_enc then Net_pred, weight then
@@ -31,8 +31,11 @@ PRED_HIDDEN = (200, 150, 100)
 ACTIVATIONS = {"selu": torch.selu, "relu": torch.relu}
 
 
-def _init_member(gen: torch.Generator, fan_in: int, fan_out: int, activation: str):
-    if activation == "selu":
+INITS = ("lecun", "torch")
+
+
+def _init_member(gen: torch.Generator, fan_in: int, fan_out: int, init: str):
+    if init == "lecun":
         w = torch.randn(fan_in, fan_out, generator=gen) * (1.0 / math.sqrt(fan_in))
         b = torch.zeros(1, fan_out)
     else:
@@ -45,8 +48,9 @@ def _init_member(gen: torch.Generator, fan_in: int, fan_out: int, activation: st
 class EnsembleMLP(nn.Module):
     """MLP whose layers hold K members: x (K, B, in) -> (K, B, out)."""
 
-    def __init__(self, sizes: Sequence[int], members: int, activation: str):
+    def __init__(self, sizes: Sequence[int], members: int, activation: str, init: str = "lecun"):
         super().__init__()
+        self.init = init
         self.sizes = tuple(int(s) for s in sizes)
         self.members = int(members)
         self.activation = activation
@@ -59,7 +63,7 @@ class EnsembleMLP(nn.Module):
     def reset_member(self, k: int, gen: torch.Generator) -> None:
         with torch.no_grad():
             for w, b in zip(self.weights, self.biases):
-                wi, bi = _init_member(gen, w.shape[1], w.shape[2], self.activation)
+                wi, bi = _init_member(gen, w.shape[1], w.shape[2], self.init)
                 w[k].copy_(wi)
                 b[k].copy_(bi)
 
@@ -81,16 +85,20 @@ class SensorimotorNet(nn.Module):
 
     def __init__(self, motor_dim: int, sensation_dim: int, dim_h: int = 3,
                  activation: str = "selu", members: int = 1,
-                 seeds: Sequence[int] | None = None):
+                 seeds: Sequence[int] | None = None, init: str | None = None):
         super().__init__()
+        init = init or ("lecun" if activation == "selu" else "torch")
+        if init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, got {init!r}")
+        self.init = init
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
         if members < 1:
             raise ValueError(f"members must be >= 1, got {members}")
         self.motor_dim, self.sensation_dim = int(motor_dim), int(sensation_dim)
         self.dim_h, self.activation, self.members = int(dim_h), activation, int(members)
-        self.enc = EnsembleMLP((motor_dim, *ENC_HIDDEN, dim_h), members, activation)
-        self.pred = EnsembleMLP((2 * dim_h + sensation_dim, *PRED_HIDDEN, sensation_dim), members, activation)
+        self.enc = EnsembleMLP((motor_dim, *ENC_HIDDEN, dim_h), members, activation, init)
+        self.pred = EnsembleMLP((2 * dim_h + sensation_dim, *PRED_HIDDEN, sensation_dim), members, activation, init)
         seeds = list(range(members)) if seeds is None else [int(s) for s in seeds]
         if len(seeds) != members:
             raise ValueError(f"got {len(seeds)} seeds for {members} members")
@@ -105,7 +113,7 @@ class SensorimotorNet(nn.Module):
             dev = mlp.weights[0].device
             if dev.type != "cpu":
                 for w, b in zip(mlp.weights, mlp.biases):
-                    wi, bi = _init_member(gen, w.shape[1], w.shape[2], mlp.activation)
+                    wi, bi = _init_member(gen, w.shape[1], w.shape[2], mlp.init)
                     with torch.no_grad():
                         w[k].copy_(wi.to(dev))
                         b[k].copy_(bi.to(dev))

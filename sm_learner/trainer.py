@@ -36,6 +36,7 @@ class TrainConfig:
     stop_loss: float = 1e-8
     dim_h: int = 3
     activation: str = "selu"
+    init: str | None = None       # None: "lecun" for selu, "torch" for relu (see model.py)
     seed: int = 0
     eval_every: int = 1000
     status_every: int = 1000      # one-line status period when tqdm is off
@@ -78,7 +79,7 @@ class Trainer:
             raise ValueError(f"got {len(self.seeds)} seeds for {self.members} members")
         self.device = select_device(device)
         self.model = SensorimotorNet(motor_dim, sensation_dim, config.dim_h, config.activation,
-                                     self.members, self.seeds).to(self.device)
+                                     self.members, self.seeds, init=config.init).to(self.device)
         self.params = list(self.model.parameters())
         self.exp_avg = [torch.zeros_like(p) for p in self.params]
         self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
