@@ -147,3 +147,21 @@ def test_collect_gives_up_when_nothing_is_valid():
     w = make_world("arm", 0, objects=[{"kind": "circle", "center": (0.0, 0.0), "size": 4.0}])
     with pytest.raises(SimConfigError, match=r"^n_valid=5: no valid transition"):
         Exploration(w, "MM", 0).collect(5)
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), regime=st.sampled_from(REGIMES), block=st.integers(1, 12),
+       name=st.sampled_from(["discrete", "arm"]), n1=st.integers(0, 40), n2=st.integers(1, 40))
+def test_step_equals_collect_property(seed, regime, block, name, n1, n2):
+    w = make_world(name, seed)
+    e = Exploration(w, regime, seed, block_size=block)
+    b1, b2 = e.collect(n1), e.collect(n2)
+    es, _, results = _step_all(w, regime, seed, 2 * (b1.attempted + b2.attempted), block_size=block)
+    got = _stack(results)
+    assert len(got["s_t"]) == n1 + n2
+    for f in FIELDS:
+        assert np.array_equal(got[f], np.concatenate([getattr(b1, f), getattr(b2, f)])), f
+    assert es.counters == e.counters
