@@ -1,0 +1,143 @@
+"""MCAP bag I/O: rosbag2 layout, full message definitions, byte-identical CDR, damaged bags."""
+import sys
+import warnings
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from rclpy.serialization import deserialize_message
+
+from sm_msgs_py import bag, cdr, codecs, topics
+from proc_util import REPO
+
+sys.path.insert(0, str(REPO / "tests" / "procs"))
+from contract_messages import messages  # noqa: E402
+
+SEP = "=" * 80
+
+
+def _contract_messages():
+    """[(topic, type, msg)]: every contract type, several messages per topic."""
+    out = []
+    for topic, msg in messages(11, 6):
+        out.append((topic, bag._type_name_of(msg), msg))
+    out.append(("/sm/ground_truth/translation", "std_msgs/msg/Float32MultiArray",
+                codecs.encode_translations(np.ones((3, 2), np.float32), np.zeros((3, 2), np.float32))))
+    return out
+
+
+def _write(path, items, **kw):
+    with bag.BagWriter(path, **kw) as w:
+        for i, (topic, type_name, msg) in enumerate(items):
+            w.add_topic(topic, type_name, topics.STREAM_QOS)
+            w.write(topic, msg, 1_000 + i)
+    return path
+
+
+def test_message_definition_matches_rosbag2_format():
+    text = bag.message_definition("sensor_msgs/msg/JointState")
+    blocks = text.split("\n" + SEP + "\n")
+    assert blocks[0] == (bag._interface_file("sensor_msgs/msg/JointState", ".msg").read_text())
+    assert [b.split("\n", 1)[0] for b in blocks[1:]] == ["MSG: std_msgs/Header", "MSG: builtin_interfaces/Time"]
+    assert blocks[1].split("\n", 1)[1] == bag._interface_file("std_msgs/msg/Header", ".msg").read_text()
+    # Short and long type names give the same text; each dependency appears once.
+    assert bag.message_definition("sensor_msgs/JointState") == text
+    diag = bag.message_definition("diagnostic_msgs/msg/DiagnosticArray")
+    heads = [line for line in diag.split("\n") if line.startswith("MSG: ")]
+    assert heads == ["MSG: diagnostic_msgs/DiagnosticStatus", "MSG: diagnostic_msgs/KeyValue",
+                     "MSG: std_msgs/Header", "MSG: builtin_interfaces/Time"]
+    f32 = bag.message_definition("std_msgs/msg/Float32MultiArray")
+    assert [line for line in f32.split("\n") if line.startswith("MSG: ")] == [
+        "MSG: std_msgs/MultiArrayLayout", "MSG: std_msgs/MultiArrayDimension"]
+    assert SEP not in bag.message_definition("std_msgs/msg/String")
+
+
+def test_roundtrip_every_contract_type_and_mcap_layout(tmp_path):
+    items = _contract_messages()
+    path = _write(tmp_path / "all.mcap", items)
+    got = list(bag.read_messages(path))
+    assert [(t, ty, lt) for t, ty, lt, _ in got] == [(t, ty, 1_000 + i) for i, (t, ty, _) in enumerate(items)]
+    for (_, _, _, m), (_, _, sent) in zip(got, items):
+        assert m == sent
+    # Raw bytes are exactly cdr.serialize and deserialize back equal.
+    raw = list(bag.read_messages(path, decode=False))
+    for (_, ty, _, data), (_, _, sent) in zip(raw, items):
+        assert bytes(data) == cdr.serialize(sent)
+        assert deserialize_message(bytes(data), type(sent)) == sent
+    # mcap's own reader: header, schemas, channels, statistics.
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+    assert summary is not None and summary.statistics is not None and summary.chunk_indexes
+    assert summary.statistics.message_count == len(items)
+    by_topic = {ch.topic: summary.statistics.channel_message_counts[cid] for cid, ch in summary.channels.items()}
+    assert by_topic == {t: 1 for t, _, _ in items}
+    for ch in summary.channels.values():
+        schema = summary.schemas[ch.schema_id]
+        assert ch.message_encoding == "cdr" and schema.encoding == "ros2msg"
+        assert schema.data.decode() == bag.message_definition(schema.name)
+        assert schema.name.count("/") == 2
+        assert ch.metadata["topic_type_hash"].startswith("RIHS01_")
+        assert "reliability: reliable" in ch.metadata["offered_qos_profiles"]
+    js = next(s for s in summary.schemas.values() if s.name == "sensor_msgs/msg/JointState").data.decode()
+    assert f"{SEP}\nMSG: std_msgs/Header\n" in js and f"{SEP}\nMSG: builtin_interfaces/Time\n" in js
+    s = bag.bag_summary(path)
+    assert s["indexed"] and not s["damaged"] and s["message_count"] == len(items)
+    assert s["types"]["/test/joint_state"] == "sensor_msgs/msg/JointState"
+    # Topic filter.
+    assert [t for t, *_ in bag.read_messages(path, topics=["/test/laser"])] == ["/test/laser"]
+
+
+def test_qos_yaml_matches_rosbag2_jazzy_form():
+    text = bag.qos_to_yaml([topics.LATCHED_QOS])
+    assert text.splitlines() == [
+        "- history: keep_last", "  depth: 1", "  reliability: reliable", "  durability: transient_local",
+        "  deadline:", "    sec: 0", "    nsec: 0", "  lifespan:", "    sec: 0", "    nsec: 0",
+        "  liveliness: system_default", "  liveliness_lease_duration:", "    sec: 0", "    nsec: 0",
+        "  avoid_ros_namespace_conventions: false"]
+
+
+def _many(n):
+    rng = np.random.default_rng(3)
+    return [("/sm/transitions", "std_msgs/msg/Float32MultiArray",
+             codecs.encode_transitions(*(rng.standard_normal((20, 3)).astype(np.float32) for _ in range(4))))
+            for _ in range(n)]
+
+
+def test_truncated_and_corrupt_bags_yield_an_intact_prefix(tmp_path):
+    items = _many(300)  # ~30 KiB each chunk of 4 KiB -> many chunks
+    path = _write(tmp_path / "full.mcap", items, chunk_size=4096)
+    data = path.read_bytes()
+    expected = [cdr.serialize(m) for _, _, m in items]
+    for frac in (0.03, 0.25, 0.5, 0.77, 0.99, 0.999):
+        cut = tmp_path / f"cut_{frac}.mcap"
+        cut.write_bytes(data[: int(len(data) * frac)])
+        reader = bag.BagReader(cut)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            got = [bytes(m.message) for m in reader.messages(decode=False)]
+        assert got == expected[: len(got)], frac  # a prefix, nothing garbled
+        assert reader.damaged and any(issubclass(w.category, bag.BagDamagedWarning) for w in caught)
+        if frac >= 0.5:
+            assert len(got) > 0
+        assert not bag.bag_summary(cut)["indexed"]
+        # Decoded reads stop at the same place.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", bag.BagDamagedWarning)
+            assert len(list(bag.read_messages(cut))) == len(got)
+    # Corrupt the last chunk in place (summary intact): the earlier chunks still come out and
+    # the loss is counted from the statistics.
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    last = max(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    bad = bytearray(data)
+    mid = last.chunk_start_offset + last.chunk_length - 64
+    bad[mid:mid + 16] = b"\xff" * 16
+    corrupt = tmp_path / "corrupt.mcap"
+    corrupt.write_bytes(bytes(bad))
+    reader = bag.BagReader(corrupt)
+    with pytest.warns(bag.BagDamagedWarning):
+        got = [bytes(m.message) for m in reader.messages(decode=False)]
+    assert 0 < len(got) < len(items) and got == expected[: len(got)]
+    assert reader.lost == len(items) - len(got)
