@@ -15,6 +15,7 @@ def test_discrete_probe_grid_redundancy():
     assert m.shape == (125, 3) and p.shape == (125, 2)
     assert set(np.unique(m[:, 0])) == {0.0, 1.0, 4.0, 9.0, 16.0}
     assert set(np.unique(m[:, 2])) == {0.0, 1.0, 2.0, 3.0, 4.0}
+    assert w.motor_values() == [[0, 1, 4, 9, 16], [0, 1, 4, 9, 16], [0, 1, 2, 3, 4]]
     grid = p.reshape(5, 5, 5, 2)
     # every m3 maps to the same p ...
     assert np.all(grid == grid[:, :, :1, :])

@@ -66,6 +66,11 @@ class DiscreteWorld(World):
         return {"grid_size": self.grid_size, "window": self.window, "n_channels": self.n_channels,
                 "degree": self.degree}
 
+    def motor_values(self) -> list[list[float]]:
+        """The lattice values of each motor component: [[0, 1, 4, 9, 16], [same], [0, .., 4]]."""
+        k = self._lattice
+        return [(k ** 2).tolist(), (k ** 2).tolist(), k.tolist()]
+
     def sample_motor(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """(n, 3) motor states uniform over the lattice (one float draw per component)."""
         k = np.floor(rng.random((n, 3)) * self.window)
