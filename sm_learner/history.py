@@ -1,0 +1,67 @@
+"""Metrics history: one CSV row per (step, member), appended and flushed."""
+from __future__ import annotations
+
+import csv
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+COLUMNS = ("step", "member", "loss", "Q_p", "Q_h", "lr", "wall_s")
+
+
+class History:
+    """Append-only CSV log.  ``log(step, member, loss, Q_p=None, Q_h=None, lr=None)``;
+    missing values are written empty and read back as NaN."""
+
+    def __init__(self, path, append: bool = True):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        new = not (append and self.path.exists() and self.path.stat().st_size > 0)
+        self._f = open(self.path, "w" if new else "a", newline="")
+        self._w = csv.writer(self._f)
+        if new:
+            self._w.writerow(COLUMNS)
+            self._f.flush()
+        self._t0 = time.time()
+
+    def log(self, step: int, member: int, loss, Q_p=None, Q_h=None, lr=None) -> None:
+        def fmt(x):
+            return "" if x is None or (isinstance(x, float) and math.isnan(x)) else repr(float(x))
+        self._w.writerow([int(step), int(member), fmt(loss), fmt(Q_p), fmt(Q_h), fmt(lr),
+                          f"{time.time() - self._t0:.3f}"])
+        self._f.flush()
+
+    def log_trainer(self, trainer, step: int, losses, motor_grid=None, positions=None) -> list:
+        """Log every member of ``trainer`` (with Q_p/Q_h if a probe grid is given)."""
+        qs = trainer.evaluate(motor_grid, positions) if motor_grid is not None else [{}] * trainer.members
+        lrs = trainer.lr()
+        for k in range(trainer.members):
+            self.log(step, k, losses[k], qs[k].get("Q_p"), qs[k].get("Q_h"), lrs[k])
+        return qs
+
+    def callback(self, motor_grid=None, positions=None):
+        """A ``Trainer.train`` callback that logs to this history."""
+        return lambda trainer, step, losses: self.log_trainer(trainer, step, losses, motor_grid, positions)
+
+    def close(self) -> None:
+        self._f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def read_history(path) -> dict:
+    """Columns as numpy arrays (float64; step/member as int64)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    out = {}
+    for c in COLUMNS:
+        vals = [r.get(c, "") for r in rows]
+        arr = np.array([float(v) if v not in ("", None) else np.nan for v in vals], dtype=np.float64)
+        out[c] = arr.astype(np.int64) if c in ("step", "member") else arr
+    return out
