@@ -1,0 +1,186 @@
+"""sm_recorder: record project topics to one MCAP bag, as rosbag2 would (raw CDR, full schemas).
+
+    python -m sm_learner.nodes.recorder --ros-args -p output:=/tmp/x.mcap [-p topics:="[/a, /b]"]
+
+Every topic is subscribed raw (the CDR bytes are stored exactly as DDS delivered them, log time =
+receive time, publish time = the publisher's source timestamp). Contract topics of a known type are
+subscribed at start with the contract's QoS (transient local for latched topics, so they arrive even
+when the recorder starts late). Topics whose type is only known at run time (/sm/sensation) are
+found on the graph every 0.5 s and subscribed when they appear, with a QoS adapted to the offers.
+SIGINT and SIGTERM stop it cleanly: the bag is completed with its summary and indexes.
+Counters (messages written per topic) go to /diagnostics every second.
+"""
+from __future__ import annotations
+
+import datetime
+import os
+import signal
+import sys
+import threading
+import time
+from typing import Any, Optional
+
+from sm_msgs_py import ros_env
+
+ros_env.configure()
+
+import rclpy  # noqa: E402
+from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+
+from sm_msgs_py import bag, codecs, topics  # noqa: E402
+
+NODE_NAME = "sm_recorder"
+DISCOVERY_PERIOD_S = 0.5
+DIAGNOSTICS_PERIOD_S = 1.0
+
+
+def default_output() -> str:
+    stamp = datetime.datetime.now().strftime("%Y%m%d_%H%M%S")
+    return os.path.join("bags", stamp, "run.mcap")
+
+
+def default_topics() -> list[str]:
+    return [t.name for t in topics.ALL_TOPICS]
+
+
+def _contract() -> dict[str, topics.Topic]:
+    return {t.name: t for t in topics.ALL_TOPICS}
+
+
+def adapt_qos(offers: list[QoSProfile], depth: int = 1000) -> QoSProfile:
+    """Request QoS compatible with every publisher offer (rosbag2's rule): reliable only if all
+    offer reliable, transient local only if all offer it."""
+    reliable = bool(offers) and all(o.reliability == ReliabilityPolicy.RELIABLE for o in offers)
+    latched = bool(offers) and all(o.durability == DurabilityPolicy.TRANSIENT_LOCAL for o in offers)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+class Recorder(Node):
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.declare_parameter("output", default_output(), ParameterDescriptor(
+            description="path of the .mcap file to write (folders are created); default bags/<timestamp>/run.mcap"))
+        self.declare_parameter("topics", default_topics(), ParameterDescriptor(
+            description="topic names to record; contract topics of a fixed type are subscribed at once, the "
+                        "others (e.g. /sm/sensation) when they appear on the graph with their type"))
+        self.output = str(self.get_parameter("output").value)
+        self.wanted = [str(t) for t in self.get_parameter("topics").value]
+        self.writer = bag.BagWriter(self.output)
+        self.get_logger().info(f"recording {len(self.wanted)} topic(s) to {os.path.abspath(self.output)}")
+        self._subs: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self._pending: set[str] = set()
+        contract = _contract()
+        for name in self.wanted:
+            t = contract.get(name)
+            if t is not None and t.type.count("/") == 2:
+                self._subscribe(name, t.type, t.qos)
+            else:
+                self._pending.add(name)
+        self._diag_pub = self.create_publisher(codecs.DiagnosticArray, topics.DIAGNOSTICS.name, topics.DIAGNOSTICS.qos)
+        self._discovery_timer = self.create_timer(DISCOVERY_PERIOD_S, self._discover)
+        self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_counters)
+        if self._pending:
+            self.get_logger().info(f"waiting for the type of {sorted(self._pending)} on the graph")
+
+    # -- subscriptions
+    def _offers(self, name: str) -> list[QoSProfile]:
+        try:
+            return [info.qos_profile for info in self.get_publishers_info_by_topic(name)]
+        except Exception:  # noqa: BLE001 - graph query failures only cost the QoS metadata
+            return []
+
+    def _subscribe(self, name: str, type_name: str, qos: QoSProfile) -> None:
+        try:
+            cls = bag.message_class(type_name)
+        except (ImportError, AttributeError, ValueError) as exc:
+            self.get_logger().error(f"{name}: cannot record type {type_name}: {exc}")
+            return
+        offers = self._offers(name)
+        self.writer.add_topic(name, type_name, offers or [qos])
+
+        def callback(data: bytes, info: Any) -> None:  # two arguments: rclpy passes the message info
+            recv = time.time_ns()
+            sent = int(info.get("source_timestamp", 0)) if isinstance(info, dict) else 0
+            if not self.writer.closed:
+                self.writer.write_raw(name, data, recv, sent or recv)
+
+        self._subs[name] = self.create_subscription(cls, name, callback, qos, raw=True)
+        durability = "transient local" if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile"
+        self.get_logger().info(f"recording {name} [{type_name}] ({durability})")
+
+    def _discover(self) -> None:
+        if not self._pending:
+            return
+        for name, types in self.get_topic_names_and_types():
+            if name not in self._pending or not types:
+                continue
+            if len(types) > 1:
+                self.get_logger().warning(f"{name} has several types {types}; recording {types[0]}")
+            offers = self._offers(name)
+            if not offers:
+                continue  # subscribers only: wait for a publisher so the QoS can match it
+            self._pending.discard(name)
+            self._subscribe(name, types[0], adapt_qos(offers))
+
+    # -- counters
+    def counters(self) -> dict[str, int]:
+        counts = {f"written{t}": n for t, n in self.writer.counts.items()}
+        counts["messages_written"] = sum(self.writer.counts.values())
+        counts["topics_recorded"] = len(self.writer.counts)
+        counts["topics_pending"] = len(self._pending)
+        return counts
+
+    def _publish_counters(self) -> None:
+        if self.writer.closed:
+            return
+        self._diag_pub.publish(codecs.encode_metrics(self.counters(), NODE_NAME, message=self.output,
+                                                     hardware_id="recorder", stamp_ns=time.time_ns()))
+
+    def close(self) -> None:
+        """Complete the bag (summary, indexes); idempotent."""
+        if not self.writer.closed:
+            self.writer.close()
+            total = sum(self.writer.counts.values())
+            self.get_logger().info(f"closed {self.output}: {total} message(s) on {len(self.writer.counts)} topic(s)")
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop.set()  # the spin loop ends within one spin period and closes the bag
+
+    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    try:
+        node = Recorder()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        # Take what already arrived before closing.
+        deadline = time.monotonic() + 0.3
+        while rclpy.ok() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for s, h in previous.items():
+            signal.signal(s, h)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
