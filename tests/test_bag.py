@@ -141,3 +141,19 @@ def test_truncated_and_corrupt_bags_yield_an_intact_prefix(tmp_path):
         got = [bytes(m.message) for m in reader.messages(decode=False)]
     assert 0 < len(got) < len(items) and got == expected[: len(got)]
     assert reader.lost == len(items) - len(got)
+
+
+def test_close_from_a_signal_handler_during_a_write_finishes_the_file(tmp_path):
+    path = tmp_path / "sig.mcap"
+    w = bag.BagWriter(path)
+    w.add_topic("/sm/transitions", "std_msgs/msg/Float32MultiArray")
+    msg = _many(1)[0][2]
+    w._busy += 1          # as if a SIGINT handler ran close() in the middle of write_raw
+    w.close()
+    assert not w.closed
+    w._done()             # the interrupted write returns: the file is finished then
+    assert w.closed
+    with pytest.raises(ValueError):
+        w.write("/sm/transitions", msg, 1)
+    w.close()             # idempotent
+    assert bag.bag_summary(path)["indexed"]
