@@ -91,6 +91,8 @@ class Trainer:
         self.motor_norm: list[Normalizer] | None = None
         self.sens_norm: list[Normalizer] | None = None
         self._norm_t = None
+        # fused Adam for the all-members-active case (see _adam); False -> always the masked path
+        self.use_fused = hasattr(torch, "_fused_adam_") and self.device.type in ("cpu", "cuda")
 
     # ------------------------------------------------------------------ normalisation
     def fit_normalization(self, m, s=None) -> None:
@@ -237,6 +239,14 @@ class Trainer:
         b1, b2 = self.config.adam_betas
         eps = self.config.adam_eps
         t = self.member_steps + 1
+        if self.use_fused and update.all() and (t == t[0]).all():
+            # common case: every member updates and all share one schedule position ->
+            # PyTorch's fused Adam kernel (same update rule, one pass over memory)
+            steps = [torch.tensor(float(t[0]), device=self.device) for _ in self.params]
+            torch._fused_adam_(self.params, list(grads), self.exp_avg, self.exp_avg_sq, [], steps,
+                               lr=float(self.config.lr_at(t[0] - 1)), beta1=b1, beta2=b2,
+                               weight_decay=0.0, eps=eps, amsgrad=False, maximize=False)
+            return
         lr = self.config.lr_at(self.member_steps)
         u = update.astype(np.float64)
         step_size = np.where(update, lr / (1 - b1 ** t), 0.0)
