@@ -1,4 +1,4 @@
-"""Science check: exploration with spatiotemporal consistency (MMT) yields a
+"""Science check (on the local toy discrete world, and on sm_sim's discrete world when present): exploration with spatiotemporal consistency (MMT) yields a
 representation closer to the sensor position than MM, itself closer than MTM.
 
 2 trials per regime (each with its own world and seeds), 6 networks trained
@@ -6,9 +6,10 @@ batched; short run with the LR schedule compressed (decay over the first half)."
 import time
 
 import numpy as np
+import pytest
 import torch
 
-from sm_learner import TrainConfig, Trainer
+from sm_learner import TrainConfig, Trainer, TransitionData
 from sm_learner.toyworld import ToyDiscreteWorld
 
 REGIMES = ("MTM", "MM", "MMT")
@@ -17,8 +18,7 @@ STEPS = 4000
 N_TRANSITIONS = 100_000
 
 
-def test_mmt_below_mm_below_mtm():
-    torch.set_num_threads(min(2, torch.get_num_threads()))
+def toy_data():
     data, grids, pos = [], [], []
     for ws in WORLD_SEEDS:
         w = ToyDiscreteWorld(ws)
@@ -27,6 +27,28 @@ def test_mmt_below_mm_below_mtm():
             data.append(w.collect(r, N_TRANSITIONS, seed=100 * ws + i))
             grids.append(g)
             pos.append(p)
+    return data, grids, pos
+
+
+def sim_data():
+    sm_sim = pytest.importorskip("sm_sim")
+    if not hasattr(sm_sim, "make_world") or not hasattr(sm_sim, "Exploration"):
+        pytest.skip("sm_sim does not provide make_world/Exploration yet")
+    data, grids, pos = [], [], []
+    for ws in (0, 1):
+        w = sm_sim.make_world("discrete", ws)
+        g, p = w.probe_grid()
+        for i, r in enumerate(REGIMES):
+            data.append(TransitionData.from_batch(sm_sim.Exploration(w, r, 100 * ws + i).collect(N_TRANSITIONS)))
+            grids.append(g)
+            pos.append(p)
+    return data, grids, pos
+
+
+@pytest.mark.parametrize("source", ["toyworld", "sm_sim"])
+def test_mmt_below_mm_below_mtm(source):
+    torch.set_num_threads(min(2, torch.get_num_threads()))
+    data, grids, pos = toy_data() if source == "toyworld" else sim_data()
     cfg = TrainConfig(lr_decay_steps=STEPS // 2, max_steps=STEPS, seed=7)
     tr = Trainer(cfg, 3, 4, members=len(data))
     tr.fit_normalization(data)
