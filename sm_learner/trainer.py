@@ -242,7 +242,8 @@ class Trainer:
         if self.use_fused and update.all() and (t == t[0]).all():
             # common case: every member updates and all share one schedule position ->
             # PyTorch's fused Adam kernel (same update rule, one pass over memory)
-            steps = [torch.tensor(float(t[0]), device=self.device) for _ in self.params]
+            step_t = torch.tensor(float(t[0]), device=self.device)  # read-only for the kernel
+            steps = [step_t] * len(self.params)
             torch._fused_adam_(self.params, list(grads), self.exp_avg, self.exp_avg_sq, [], steps,
                                lr=float(self.config.lr_at(t[0] - 1)), beta1=b1, beta2=b2,
                                weight_decay=0.0, eps=eps, amsgrad=False, maximize=False)
