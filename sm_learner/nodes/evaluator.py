@@ -1,0 +1,77 @@
+"""Evaluator node: measures how well the learner's encoding h matches the sensor position p.
+
+It holds the ground truth the learner never sees (the probe grid's positions p), computes
+Q_p and Q_h of each published encoding with :mod:`sm_learner.metrics`, and publishes them
+with the learner's latest step and loss on ``/sm/metrics`` (DiagnosticArray), one log line
+per evaluation.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from std_msgs.msg import Float32MultiArray
+
+from sm_msgs_py import codecs, topics
+from sm_msgs_py.errors import ContractError
+from sm_msgs_py.node import SmNode, run
+
+from sm_learner.metrics import dissimilarities
+
+
+class EvaluatorNode(SmNode):
+    def __init__(self) -> None:
+        super().__init__("sm_evaluator")
+        self.log_every = int(self.param("log_every", 1, "log one summary line every N evaluations"))
+        self.positions: np.ndarray | None = None
+        self.status: dict[str, float] = {}
+        self.evaluations = 0
+        self.pending: np.ndarray | None = None
+        self.pub_metrics = self.create_publisher(DiagnosticArray, topics.METRICS.name, topics.METRICS.qos)
+        self.create_subscription(Float32MultiArray, topics.PROBE_POSITION.name,
+                                 self.guarded(topics.PROBE_POSITION.name, self.on_positions), topics.LATCHED_QOS)
+        self.create_subscription(DiagnosticArray, topics.LEARNER_STATUS.name,
+                                 self.guarded(topics.LEARNER_STATUS.name, self.on_status), topics.LEARNER_STATUS.qos)
+        self.create_subscription(Float32MultiArray, topics.ENCODING.name,
+                                 self.guarded(topics.ENCODING.name, self.on_encoding), topics.ENCODING.qos)
+
+    def on_positions(self, msg: Float32MultiArray) -> None:
+        self.positions = codecs.decode_matrix(msg, "probe", "position").astype(np.float64)
+        if self.pending is not None:
+            h, self.pending = self.pending, None
+            self._evaluate(h)
+
+    def on_status(self, msg: DiagnosticArray) -> None:
+        self.status = codecs.decode_metrics(msg, required=("step", "loss"))
+
+    def on_encoding(self, msg: Float32MultiArray) -> None:
+        h = codecs.decode_matrix(msg, "probe", "encoding").astype(np.float64)
+        if self.positions is None:
+            self.pending = h  # evaluate as soon as the ground truth arrives
+            return
+        self._evaluate(h)
+
+    def _evaluate(self, h: np.ndarray) -> None:
+        if h.shape[0] != self.positions.shape[0]:
+            raise ContractError("layout.dim[probe].size", h.shape[0],
+                                f"the probe grid has {self.positions.shape[0]} positions")
+        q = dissimilarities(h, self.positions)
+        step = int(self.status.get("step", -1))
+        loss = float(self.status.get("loss", math.nan))
+        values = {"step": step, "loss": loss, "Q_p": float(q["Q_p"]), "Q_h": float(q["Q_h"])}
+        self.pub_metrics.publish(codecs.encode_metrics(values, self.get_name(), stamp_ns=self.now_ns()))
+        self.evaluations += 1
+        if self.evaluations % max(self.log_every, 1) == 0:
+            self.get_logger().info(f"step {step:>8d}  loss {loss:.4g}  Q_p {values['Q_p']:.4f}  Q_h {values['Q_h']:.4f}")
+
+    def counters(self) -> dict[str, float]:
+        return {"evaluations": self.evaluations}
+
+
+def main() -> None:
+    raise SystemExit(run(EvaluatorNode))
+
+
+if __name__ == "__main__":
+    main()

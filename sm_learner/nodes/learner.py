@@ -1,0 +1,175 @@
+"""Learner node: trains the sensorimotor predictive network online from paired transitions.
+
+The naive agent: it subscribes to the transitions and the probe motor grid only (never to
+ground truth). Subscription callbacks just decode and queue; a training thread drains the
+queue into a bounded replay buffer and runs the one :class:`sm_learner.trainer.Trainer`
+code path (the same as offline replay and the sweep). The normalisation is fixed from the
+first ``warmup`` transitions (the warm-up sample). Every ``eval_every`` steps it publishes
+its status (step, loss, learning rate, buffer size) and then the encoding h of the probe
+motor grid; it checkpoints there too when ``checkpoint`` is set, and ``resume`` restarts
+from that file (weights, optimiser, schedule, normalisation, RNG state).
+"""
+from __future__ import annotations
+
+import collections
+import os
+import threading
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from std_msgs.msg import Float32MultiArray, String
+
+from sm_msgs_py import codecs, topics
+from sm_msgs_py.node import SmNode, run
+
+from sm_learner.data import ReplayBuffer
+from sm_learner.trainer import TrainConfig, Trainer
+
+SUBSCRIBED_TOPICS = (topics.TRANSITIONS.name, topics.PROBE_MOTOR.name, topics.WORLD_DESCRIPTION.name)
+
+
+class LearnerNode(SmNode):
+    def __init__(self) -> None:
+        super().__init__("sm_learner")
+        p = self.param
+        self.steps = int(p("steps", 10000, "training steps in all (the paper: 2e6)"))
+        decay = int(p("lr_decay_steps", 0, "steps of the linear learning-rate decay (0: half of steps)"))
+        self.config = TrainConfig(
+            batch_size=int(p("batch_size", 100, "transitions per mini-batch")),
+            lr_start=float(p("lr_start", 1e-3, "initial learning rate")),
+            lr_end=float(p("lr_end", 1e-5, "final learning rate")),
+            lr_decay_steps=decay or max(1, self.steps // 2),
+            max_steps=self.steps,
+            stop_loss=float(p("stop_loss", 1e-8, "stop when a mini-batch loss falls below this")),
+            dim_h=int(p("dim_h", 3, "size of the motor encoding h")),
+            activation=str(p("activation", "selu", "selu | relu")),
+            seed=int(p("seed", 0, "seed of the initial weights and of the mini-batch draws")),
+        )
+        self.capacity = int(p("buffer_capacity", 1_000_000, "replay buffer size (oldest transitions dropped)"))
+        self.warmup = int(p("warmup", 2000, "transitions received before the normalisation is fixed and training starts"))
+        self.eval_every = int(p("eval_every", 250, "steps between two published encodings"))
+        self.checkpoint = str(p("checkpoint", "", "checkpoint file ('' = none)"))
+        self.resume = bool(p("resume", False, "resume from the checkpoint file if it exists"))
+        self.device = str(p("device", "", "torch device ('' = CUDA when present, else CPU)")) or None
+        self.exit_when_done = bool(p("exit_when_done", False, "exit after the last step"))
+
+        self.queue: collections.deque[codecs.Transitions] = collections.deque()
+        self.motor_dim: int | None = None
+        self.sensation_dim: int | None = None
+        self.probe: np.ndarray | None = None
+        self.buffer: ReplayBuffer | None = None
+        self.trainer: Trainer | None = None
+        self.received = 0
+        self.last_loss = float("nan")
+        self.done = False
+        self._rate = 0.0
+        self._stop = threading.Event()
+
+        self.pub_status = self.create_publisher(DiagnosticArray, topics.LEARNER_STATUS.name, topics.LEARNER_STATUS.qos)
+        self.pub_encoding = self.create_publisher(Float32MultiArray, topics.ENCODING.name, topics.ENCODING.qos)
+        self.create_subscription(String, topics.WORLD_DESCRIPTION.name,
+                                 self.guarded(topics.WORLD_DESCRIPTION.name, self.on_world), topics.LATCHED_QOS)
+        self.create_subscription(Float32MultiArray, topics.PROBE_MOTOR.name,
+                                 self.guarded(topics.PROBE_MOTOR.name, self.on_probe), topics.LATCHED_QOS)
+        self.create_subscription(Float32MultiArray, topics.TRANSITIONS.name,
+                                 self.guarded(topics.TRANSITIONS.name, self.on_transitions), topics.STREAM_QOS)
+        self.thread = threading.Thread(target=self._train_loop, name="sm_learner_train", daemon=True)
+        self.thread.start()
+
+    # ------------------------------------------------------------------ subscriptions (never block)
+    def on_world(self, msg: String) -> None:
+        desc = codecs.decode_world_description(msg)
+        if self.motor_dim is None:
+            self.motor_dim, self.sensation_dim = len(desc.joint_names), desc.sensation_size
+
+    def on_probe(self, msg: Float32MultiArray) -> None:
+        self.probe = codecs.decode_matrix(msg, "probe", "motor", self.motor_dim)
+
+    def on_transitions(self, msg: Float32MultiArray) -> None:
+        batch = codecs.decode_transitions(msg, self.motor_dim, self.sensation_dim)
+        if self.motor_dim is None:  # no world description (e.g. a real arm): the first batch fixes the sizes
+            self.motor_dim, self.sensation_dim = batch.m_t.shape[1], batch.s_t.shape[1]
+        self.queue.append(batch)
+        self.received += len(batch)
+
+    # ------------------------------------------------------------------ training thread
+    def _drain(self) -> None:
+        while self.queue:
+            b = self.queue.popleft()
+            if self.buffer is None:
+                self.buffer = ReplayBuffer(self.capacity, b.m_t.shape[1], b.s_t.shape[1], seed=self.config.seed)
+            self.buffer.add(b.m_t, b.s_t, b.m_t1, b.s_t1)
+
+    def _make_trainer(self) -> Trainer:
+        if self.resume and self.checkpoint and os.path.exists(self.checkpoint):
+            trainer = Trainer.load(self.checkpoint, device=self.device)
+            self.get_logger().info(f"resumed from {self.checkpoint} at step {trainer.step_count}")
+            return trainer
+        trainer = Trainer(self.config, self.buffer.motor_dim, self.buffer.sensation_dim, device=self.device)
+        trainer.fit_normalization(self.buffer)
+        self.get_logger().info(f"normalisation fixed from {len(self.buffer)} warm-up transitions; "
+                               f"training {self.steps} steps on {trainer.device}")
+        return trainer
+
+    def _train_loop(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self._drain()
+                if self.trainer is None:
+                    if self.buffer is not None and len(self.buffer) >= self.warmup:
+                        self.trainer = self._make_trainer()
+                        self._report()
+                    else:
+                        time.sleep(0.01)
+                    continue
+                step = self.trainer.step_count
+                if step >= self.steps or self.trainer.stopped.all():
+                    if not self.done:
+                        self.done = True
+                        self._report()
+                        self.get_logger().info(f"done: step {step}, loss {self.last_loss:.4g}")
+                        if self.exit_when_done:
+                            self.finish(0)
+                    time.sleep(0.05)
+                    continue
+                chunk = min(self.eval_every - step % self.eval_every, 20, self.steps - step)
+                t0 = time.perf_counter()
+                losses = self.trainer.train(self.buffer, n_steps=chunk, progress=False, eval_every=10**12)
+                self._rate = chunk / max(time.perf_counter() - t0, 1e-9)
+                self.last_loss = float(np.asarray(losses).reshape(-1)[0])
+                if self.trainer.step_count % self.eval_every == 0:
+                    self._report()
+        except Exception as exc:  # a diverged loss or a bug: say so and make the process fail
+            self.get_logger().error(f"training stopped: {exc}")
+            self.finish(1)
+
+    def _report(self) -> None:
+        tr = self.trainer
+        step = tr.step_count
+        self.pub_status.publish(codecs.encode_metrics(
+            {"step": step, "loss": self.last_loss, "lr": float(np.asarray(tr.lr()).reshape(-1)[0]),
+             "buffer": len(self.buffer) if self.buffer is not None else 0, "received": self.received,
+             "rejected": self.rejections.total, "steps_per_s": self._rate, "done": int(self.done)},
+            self.get_name(), stamp_ns=self.now_ns()))
+        if self.probe is not None:
+            self.pub_encoding.publish(codecs.encode_matrix(tr.encode(self.probe), "probe", "encoding"))
+        if self.checkpoint and step > 0:
+            tr.save(self.checkpoint)
+
+    def counters(self) -> dict[str, float]:
+        step = self.trainer.step_count if self.trainer is not None else 0
+        return {"received": self.received, "buffer": len(self.buffer) if self.buffer is not None else 0,
+                "step": step, "queued": len(self.queue)}
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=10)
+
+
+def main() -> None:
+    raise SystemExit(run(LearnerNode))
+
+
+if __name__ == "__main__":
+    main()

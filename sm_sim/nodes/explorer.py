@@ -1,0 +1,136 @@
+"""Explorer node: random motor commands, uniform over the ranges the world description gives.
+
+It reads the motor space from the latched world description (joint names, ranges and, for a
+lattice motor space such as the discrete world's, the lattice values) and keeps no copy of
+it in its own configuration. Flow control: it never has more than ``window`` command
+messages in flight, counting what the simulator reports as processed, so a reliable
+subscriber's queue never overflows and no command is lost. It stops once the simulator
+reports ``transitions`` valid transitions (0: never) and then exits if asked.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float32MultiArray, String
+
+from sm_msgs_py import codecs, topics
+from sm_msgs_py.node import SmNode, run
+
+from sm_sim.nodes.simulator import SIMULATOR_STATUS
+
+
+class MotorSampler:
+    """Uniform draws over a world description's motor space (box or lattice)."""
+
+    def __init__(self, desc: codecs.WorldDescription, rng: np.random.Generator) -> None:
+        self.low = np.asarray(desc.motor_low)
+        self.high = np.asarray(desc.motor_high)
+        values = desc.parameters.get("motor_values")
+        self.values = [np.asarray(v, dtype=np.float64) for v in values] if values else None
+        self.rng = rng
+
+    def sample(self, n: int) -> np.ndarray:
+        if self.values is None:
+            return self.rng.uniform(self.low, self.high, size=(n, self.low.size))
+        return np.stack([v[self.rng.integers(0, v.size, size=n)] for v in self.values], axis=1)
+
+    def sample_float32(self, n: int) -> np.ndarray:
+        """Draws as float32 (the batch topic's type), kept inside the range after rounding."""
+        m = self.sample(n).astype(np.float32)
+        lo, hi = self.low.astype(np.float32), self.high.astype(np.float32)
+        lo = np.where(lo < self.low, np.nextafter(lo, np.float32(np.inf)), lo)
+        hi = np.where(hi > self.high, np.nextafter(hi, np.float32(-np.inf)), hi)
+        return np.clip(m, lo, hi)
+
+
+class ExplorerNode(SmNode):
+    def __init__(self) -> None:
+        super().__init__("sm_explorer")
+        self.seed = int(self.param("seed", 1, "seed of the motor command draws"))
+        self.rate = float(self.param("rate", 0.0, "motor commands per second; 0 = as fast as the graph takes them"))
+        per = int(self.param("commands_per_message", 100,
+                             "commands per message: 1 = one JointState each, K>1 = batches of K (even)"))
+        self.per_message = per if per <= 1 else per + per % 2
+        self.window = int(self.param("window", 20, "most command messages in flight (sent, not yet processed)"))
+        self.target = int(self.param("transitions", 0, "stop after this many valid transitions (0: never stop)"))
+        self.exit_when_done = bool(self.param("exit_when_done", True, "exit once the target is reached"))
+        self.desc: codecs.WorldDescription | None = None
+        self.sampler: MotorSampler | None = None
+        self.sent_messages = 0
+        self.sent_commands = 0
+        self.sim_messages = 0
+        self.sim_valid = 0
+        self.sim_seen = False
+        self._budget = 0.0
+        self._last_tick = time.monotonic()
+        self.done = False
+        self.pub_single = self.create_publisher(JointState, topics.MOTOR_COMMAND.name, topics.STREAM_QOS)
+        self.pub_batch = self.create_publisher(Float32MultiArray, topics.MOTOR_COMMAND_BATCH.name, topics.STREAM_QOS)
+        self.create_subscription(String, topics.WORLD_DESCRIPTION.name,
+                                 self.guarded(topics.WORLD_DESCRIPTION.name, self.on_world), topics.LATCHED_QOS)
+        self.create_subscription(DiagnosticArray, SIMULATOR_STATUS,
+                                 self.guarded(SIMULATOR_STATUS, self.on_sim_status), topics.STATUS_QOS)
+        self.create_timer(0.004, self.tick)
+
+    def on_world(self, msg: String) -> None:
+        desc = codecs.decode_world_description(msg)
+        if self.desc is None:
+            self.desc = desc
+            self.sampler = MotorSampler(desc, np.random.default_rng(self.seed))
+            self.get_logger().info(f"exploring {desc.world}: joints {list(desc.joint_names)}, "
+                                   f"target {self.target or 'unbounded'} transitions")
+
+    def on_sim_status(self, msg: DiagnosticArray) -> None:
+        v = codecs.decode_metrics(msg, required=("messages", "valid"))
+        self.sim_messages = int(v["messages"])
+        self.sim_valid = int(v["valid"])
+        self.sim_seen = True
+
+    def counters(self) -> dict[str, float]:
+        return {"sent_messages": self.sent_messages, "sent_commands": self.sent_commands,
+                "acknowledged": self.sim_messages, "valid": self.sim_valid}
+
+    def tick(self) -> None:
+        if self.sampler is None or not self.sim_seen or self.done:
+            return
+        now = time.monotonic()
+        if self.rate > 0:
+            self._budget = min(self._budget + self.rate * (now - self._last_tick), max(self.rate, self.per_message))
+        self._last_tick = now
+        if self.target and self.sim_valid >= self.target:
+            self.done = True
+            self.get_logger().info(f"target reached: {self.sim_valid} valid transitions "
+                                   f"from {self.sent_commands} commands")
+            if self.exit_when_done:
+                self.finish(0)
+            return
+        while self.sent_messages - self.sim_messages < self.window:
+            n = max(self.per_message, 1)
+            if self.target:
+                in_flight_pairs = (self.sent_messages - self.sim_messages) * n // 2
+                needed = self.target - self.sim_valid - in_flight_pairs
+                if needed <= 0:
+                    return
+                n = min(n, 2 * needed) if self.per_message > 1 else n
+            if self.rate > 0:
+                if self._budget < n:
+                    return
+                self._budget -= n
+            if self.per_message <= 1:
+                motor = self.sampler.sample(1)[0]
+                self.pub_single.publish(codecs.encode_motor_state(motor, self.desc.joint_names, self.now_ns()))
+            else:
+                self.pub_batch.publish(codecs.encode_motor_batch(self.sampler.sample_float32(n)))
+            self.sent_messages += 1
+            self.sent_commands += n
+
+
+def main() -> None:
+    raise SystemExit(run(ExplorerNode))
+
+
+if __name__ == "__main__":
+    main()
