@@ -17,6 +17,7 @@ import threading
 import time
 
 import numpy as np
+import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float32MultiArray, String
 
@@ -53,6 +54,9 @@ class LearnerNode(SmNode):
         self.resume = bool(p("resume", False, "resume from the checkpoint file if it exists"))
         self.device = str(p("device", "", "torch device ('' = CUDA when present, else CPU)")) or None
         self.exit_when_done = bool(p("exit_when_done", False, "exit after the last step"))
+        threads = int(p("torch_threads", 1, "torch CPU threads (1 avoids contention with the other nodes)"))
+        if threads > 0:
+            torch.set_num_threads(threads)
 
         self.queue: collections.deque[codecs.Transitions] = collections.deque()
         self.motor_dim: int | None = None

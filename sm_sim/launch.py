@@ -1,0 +1,429 @@
+"""sm-launch: start the sensorimotor graph as separate OS processes, watch it, stop it cleanly.
+
+The run is described by a YAML config (the embedded default, ``--config FILE``, then
+command-line overrides). Each node runs as ``python -m <module> --ros-args -p ...`` in its
+own process and session, in a private ROS domain with localhost discovery unless told
+otherwise. The launcher itself is an observer (an rclpy node of its own): it shows
+progress, detects a failed node (naming it) and stops the rest, and at the end writes
+``summary.json``, ``metrics.csv`` and PNG plots in the run directory beside the bag.
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sm_msgs_py import ros_env
+
+NODE_MODULES = {
+    "recorder": "sm_learner.nodes.recorder",
+    "simulator": "sm_sim.nodes.simulator",
+    "learner": "sm_learner.nodes.learner",
+    "evaluator": "sm_learner.nodes.evaluator",
+    "explorer": "sm_sim.nodes.explorer",
+}
+START_ORDER = ("recorder", "simulator", "learner", "evaluator", "explorer")
+STOP_ORDER = ("explorer", "simulator", "learner", "evaluator", "recorder")
+DEFAULT_CONFIG = Path(__file__).with_name("launch_default.yaml")
+REPO_BAGS = Path.cwd() / "bags"
+
+
+# ---------------------------------------------------------------------- configuration
+def load_config(path: str | None) -> dict[str, Any]:
+    with open(DEFAULT_CONFIG) as fh:
+        config = yaml.safe_load(fh)
+    if path:
+        with open(path) as fh:
+            user = yaml.safe_load(fh) or {}
+        if not isinstance(user, dict):
+            raise SystemExit(f"--config {path}: expected a YAML mapping, got {type(user).__name__}")
+        for key, value in user.items():
+            if key == "parameters":
+                for node, params in (value or {}).items():
+                    config["parameters"].setdefault(node, {}).update(params or {})
+            else:
+                config[key] = value
+    return config
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="sm-launch", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--config", help="YAML run config (defaults: sm_sim/launch_default.yaml)")
+    ap.add_argument("--world", choices=("discrete", "arm", "arm_rgb"))
+    ap.add_argument("--exploration", choices=("MTM", "MM", "MMT"))
+    ap.add_argument("--seed", type=int, help="run seed; every node's seed derives from it")
+    ap.add_argument("--transitions", type=int, help="valid transitions the explorer collects")
+    ap.add_argument("--steps", type=int, help="training steps of the learner")
+    ap.add_argument("--run-dir", help="run directory (default bags/<run-id>/)")
+    ap.add_argument("--nodes", help="comma-separated nodes to start (default: all): " + ",".join(START_ORDER))
+    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID to use (default: a free private one)")
+    ap.add_argument("--discovery", choices=ros_env.DISCOVERY_RANGES,
+                    help="DDS discovery range (default LOCALHOST; SUBNET to span machines)")
+    ap.add_argument("-p", "--param", action="append", default=[], metavar="NODE.NAME=VALUE",
+                    help="extra node parameter, e.g. -p learner.dim_h=25 (repeatable)")
+    ap.add_argument("--timeout", type=float, default=0.0, help="stop after this many seconds (0: none)")
+    ap.add_argument("--ready-timeout", type=float, default=120.0,
+                    help="seconds to wait for the nodes' subscriptions before the explorer starts")
+    ap.add_argument("--status-period", type=float, default=2.0, help="seconds between progress lines")
+    return ap.parse_args(argv)
+
+
+def resolve(args: argparse.Namespace) -> dict[str, Any]:
+    """The run's full config: defaults < --config < flags. Recorded in summary.json."""
+    config = load_config(args.config)
+    for key in ("world", "exploration", "seed", "transitions", "steps"):
+        value = getattr(args, key)
+        if value is not None:
+            config[key] = value
+    if args.nodes:
+        config["nodes"] = [n.strip() for n in args.nodes.split(",") if n.strip()]
+    unknown = [n for n in config["nodes"] if n not in NODE_MODULES]
+    if unknown:
+        raise SystemExit(f"--nodes: unknown node(s) {unknown}; known: {', '.join(START_ORDER)}")
+    for item in args.param:
+        target, _, value = item.partition("=")
+        node, _, name = target.partition(".")
+        if not (node in NODE_MODULES and name and _):
+            raise SystemExit(f"-p {item!r}: expected NODE.NAME=VALUE with NODE in {', '.join(START_ORDER)}")
+        config["parameters"].setdefault(node, {})[name] = yaml.safe_load(value)
+    for key in ("seed", "transitions", "steps"):
+        if not isinstance(config[key], int) or config[key] < 0:
+            raise SystemExit(f"{key}={config[key]!r}: must be a non-negative integer")
+    return config
+
+
+def node_parameters(config: dict[str, Any], run_dir: Path) -> dict[str, dict[str, Any]]:
+    """Each node's ROS parameters, seeds derived from the run seed."""
+    seed = int(config["seed"])
+    params = {name: dict(config["parameters"].get(name) or {}) for name in NODE_MODULES}
+    params["simulator"].update(world=config["world"], exploration=config["exploration"], seed=seed)
+    params["explorer"].update(seed=seed + 1, transitions=int(config["transitions"]))
+    params["learner"].update(seed=seed, steps=int(config["steps"]))
+    params["learner"].setdefault("checkpoint", str(run_dir / "checkpoint.pt"))
+    params["recorder"].setdefault("output", str(run_dir / "run.mcap"))
+    return params
+
+
+def ros_args(params: dict[str, Any]) -> list[str]:
+    out = ["--ros-args"]
+    for name, value in params.items():
+        if isinstance(value, bool):
+            text = "true" if value else "false"
+        elif isinstance(value, (list, tuple)):
+            text = "[" + ",".join(json.dumps(v) for v in value) + "]"
+        else:
+            text = str(value)
+        out += ["-p", f"{name}:={text}"]
+    return out
+
+
+# ---------------------------------------------------------------------- processes
+def _die_with_parent() -> None:  # runs in the child: SIGTERM it if the launcher dies
+    try:
+        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+@dataclass
+class Proc:
+    name: str
+    popen: subprocess.Popen
+    log: Path
+    expected_exit: bool = False  # the explorer ends by itself when its target is reached
+
+    def tail(self, n: int = 15) -> str:
+        try:
+            return "\n".join(self.log.read_text(errors="replace").splitlines()[-n:])
+        except OSError:
+            return ""
+
+
+def start_node(name: str, params: dict[str, Any], env: dict[str, str], log_dir: Path) -> Proc:
+    log = log_dir / f"{name}.log"
+    cmd = [sys.executable, "-m", NODE_MODULES[name], *ros_args(params)]
+    handle = open(log, "wb")
+    popen = subprocess.Popen(cmd, env=env, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                             start_new_session=True, preexec_fn=_die_with_parent)
+    handle.close()
+    return Proc(name, popen, log, expected_exit=(name == "explorer"))
+
+
+def stop_all(procs: list[Proc], grace: float = 15.0) -> None:
+    """SIGINT every node, the recorder last (so it keeps the final messages); SIGKILL laggards."""
+    def stop(group: list[Proc]) -> None:
+        for p in group:
+            if p.popen.poll() is None:
+                p.popen.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + grace
+        for p in group:
+            try:
+                p.popen.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.popen.kill()
+                p.popen.wait()
+    stop([p for p in procs if p.name != "recorder"])
+    stop([p for p in procs if p.name == "recorder"])
+
+
+# ---------------------------------------------------------------------- observer
+@dataclass
+class Observed:
+    metrics: list[dict[str, float]] = field(default_factory=list)
+    learner: dict[str, float] = field(default_factory=dict)
+    diagnostics: dict[str, dict[str, float]] = field(default_factory=dict)
+    encoding: Any = None
+    positions: Any = None
+
+
+def make_observer(observed: Observed):
+    """The launcher's own rclpy node: it watches metrics, status and diagnostics."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import Float32MultiArray
+
+    from sm_msgs_py import codecs, topics
+    from sm_msgs_py.errors import ContractError
+
+    node = rclpy.create_node("sm_launch")
+
+    def safe(fn):
+        def cb(msg):
+            try:
+                fn(msg)
+            except ContractError as exc:
+                node.get_logger().warning(f"ignored a malformed message: {exc}")
+        return cb
+
+    def on_diag(msg):
+        for status in msg.status:
+            values = {}
+            for kv in status.values:
+                try:
+                    values[kv.key] = float(kv.value)
+                except ValueError:
+                    pass
+            observed.diagnostics[status.name] = values
+
+    node.create_subscription(DiagnosticArray, topics.METRICS.name,
+                             safe(lambda m: observed.metrics.append(codecs.decode_metrics(m))), topics.METRICS.qos)
+    node.create_subscription(DiagnosticArray, topics.LEARNER_STATUS.name,
+                             safe(lambda m: observed.learner.update(codecs.decode_metrics(m))), topics.LEARNER_STATUS.qos)
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, safe(on_diag), topics.DIAGNOSTICS.qos)
+    node.create_subscription(Float32MultiArray, topics.ENCODING.name,
+                             safe(lambda m: setattr(observed, "encoding", codecs.decode_matrix(m, "probe", "encoding"))),
+                             topics.ENCODING.qos)
+    node.create_subscription(Float32MultiArray, topics.PROBE_POSITION.name,
+                             safe(lambda m: setattr(observed, "positions",
+                                                    codecs.decode_matrix(m, "probe", "position"))), topics.LATCHED_QOS)
+    return node
+
+
+def readiness(nodes: list[str]) -> dict[str, int]:
+    """Subscriber counts that must be matched before the explorer may start (volatile
+    streams are lost on subscribers that join late)."""
+    from sm_msgs_py import topics
+    need: dict[str, int] = {}
+    def add(topic: str, *who: str) -> None:
+        n = sum(1 for w in who if w in nodes)
+        if n:
+            need[topic] = n
+    add(topics.MOTOR_COMMAND_BATCH.name, "simulator")
+    add(topics.TRANSITIONS.name, "learner", "recorder")
+    add(topics.ENCODING.name, "evaluator", "recorder")
+    add(topics.LEARNER_STATUS.name, "evaluator", "recorder")
+    add(topics.SENSATION.name, "recorder")
+    return need
+
+
+def _fmt(x: float | None, spec: str = ".4f") -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+
+def progress_line(config: dict[str, Any], obs: Observed, elapsed: float) -> str:
+    sim = obs.diagnostics.get("sm_simulator", {})
+    last = obs.metrics[-1] if obs.metrics else {}
+    return (f"[sm-launch] {elapsed:6.0f}s  transitions {int(sim.get('valid', 0))}/{config['transitions']}"
+            f" (discarded {int(sim.get('discarded', 0))})  step {int(obs.learner.get('step', 0))}/{config['steps']}"
+            f"  loss {_fmt(obs.learner.get('loss'), '.4g')}  Q_p {_fmt(last.get('Q_p'))}  Q_h {_fmt(last.get('Q_h'))}")
+
+
+# ---------------------------------------------------------------------- outputs
+def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: list[Proc], status: str,
+                  failed: list[str], elapsed: float) -> dict[str, Any]:
+    import csv
+
+    metrics_csv = run_dir / "metrics.csv"
+    with open(metrics_csv, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["step", "member", "loss", "Q_p", "Q_h", "lr"])
+        for m in obs.metrics:
+            writer.writerow([int(m.get("step", -1)), 0, m.get("loss", ""), m.get("Q_p", ""), m.get("Q_h", ""), ""])
+    plots: dict[str, str] = {}
+    try:
+        from sm_learner.plots import plot_curves, plot_projection
+        if obs.metrics:
+            plots["curves"] = str(plot_curves(str(metrics_csv), run_dir / "curves.png",
+                                              title=f"{config['world']} {config['exploration']} seed {config['seed']}"))
+        if obs.encoding is not None and obs.positions is not None and len(obs.encoding) == len(obs.positions):
+            plots["projection"] = str(plot_projection(obs.encoding, obs.positions, run_dir / "projection.png",
+                                                      title="probe grid: h projected into P vs p"))
+    except Exception as exc:  # plots are a convenience; a failure must not lose the summary
+        plots["error"] = str(exc)
+    bag_path = Path(config["_params"]["recorder"]["output"])
+    bag_info: dict[str, Any] = {"path": str(bag_path)}
+    if bag_path.exists():
+        try:
+            from sm_msgs_py.bag import bag_summary
+            s = bag_summary(bag_path)
+            bag_info.update(indexed=s.get("indexed"), message_counts=s.get("message_counts"))
+        except Exception as exc:
+            bag_info["error"] = str(exc)
+    sim = obs.diagnostics.get("sm_simulator", {})
+    rejected = {name: int(v.get("rejected", 0)) for name, v in obs.diagnostics.items()}
+    final = dict(obs.metrics[-1]) if obs.metrics else {}
+    checkpoint = Path(config["_params"]["learner"]["checkpoint"])
+    summary = {
+        "status": status,
+        "failed_nodes": failed,
+        "elapsed_s": round(elapsed, 2),
+        "run_dir": str(run_dir),
+        "config": {k: v for k, v in config.items() if not k.startswith("_")},
+        "node_parameters": config["_params"],
+        "final": {"step": int(final.get("step", obs.learner.get("step", 0))),
+                  "loss": final.get("loss", obs.learner.get("loss")),
+                  "Q_p": final.get("Q_p"), "Q_h": final.get("Q_h")},
+        "transitions": {"collected": int(sim.get("valid", 0)), "discarded": int(sim.get("discarded", 0)),
+                        "attempted": int(sim.get("attempted", 0)), "commands": int(sim.get("commands", 0)),
+                        "received_by_learner": int(obs.learner.get("received", 0)),
+                        "rejected": sum(rejected.values()), "rejected_by_node": rejected},
+        "paths": {"bag": str(bag_path), "checkpoint": str(checkpoint) if checkpoint.exists() else None,
+                  "metrics": str(metrics_csv), "plots": plots, "logs": {p.name: str(p.log) for p in procs}},
+        "bag": bag_info,
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    return summary
+
+
+# ---------------------------------------------------------------------- main
+def run_id(config: dict[str, Any]) -> str:
+    return f"{time.strftime('%Y%m%d-%H%M%S')}-{config['world']}-{config['exploration']}-s{config['seed']}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    config = resolve(args)
+    run_dir = Path(args.run_dir or (REPO_BAGS / run_id(config))).resolve()
+    (run_dir / "logs").mkdir(parents=True, exist_ok=True)
+    config["_params"] = node_parameters(config, run_dir)
+
+    if args.discovery:
+        os.environ["SM_DISCOVERY"] = args.discovery
+    domain = args.domain_id if args.domain_id is not None else ros_env.claim_domain_id()
+    env = ros_env.child_env(domain)
+    ros_env.configure(os.environ, domain)
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=["sm_launch"])
+    obs = Observed()
+    observer = make_observer(obs)
+    procs: list[Proc] = []
+    status, failed = "completed", []
+    t0 = time.monotonic()
+    print(f"[sm-launch] run {run_dir}  domain {domain}  discovery {os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}"
+          f"  nodes {','.join(config['nodes'])}", flush=True)
+    try:
+        for name in START_ORDER:
+            if name in config["nodes"] and name != "explorer":
+                procs.append(start_node(name, config["_params"][name], env, run_dir / "logs"))
+        need = readiness(config["nodes"]) if "explorer" in config["nodes"] else {}
+        deadline = time.monotonic() + args.ready_timeout
+        while need:
+            rclpy.spin_once(observer, timeout_sec=0.1)
+            missing = {t: n for t, n in need.items() if observer.count_subscribers(t) < n}
+            dead = [p.name for p in procs if p.popen.poll() is not None]
+            if not missing or dead:
+                break
+            if time.monotonic() > deadline:
+                failed.append("startup")
+                print(f"[sm-launch] graph not ready after {args.ready_timeout:.0f}s; unmatched subscriptions: "
+                      f"{missing}", file=sys.stderr, flush=True)
+                break
+        if "explorer" in config["nodes"] and not failed:
+            procs.append(start_node("explorer", config["_params"]["explorer"], env, run_dir / "logs"))
+        next_status = 0.0
+        done_since: float | None = None
+        while True:
+            rclpy.spin_once(observer, timeout_sec=0.1)
+            now = time.monotonic()
+            for p in procs:
+                rc = p.popen.poll()
+                if rc is not None and not (p.expected_exit and rc == 0) and p.name not in failed:
+                    failed.append(p.name)
+                    print(f"[sm-launch] node '{p.name}' exited with code {rc}; stopping the rest. "
+                          f"Last lines of {p.log}:\n{p.tail()}", file=sys.stderr, flush=True)
+            if failed:
+                status = "failed"
+                break
+            if now >= next_status:
+                print(progress_line(config, obs, now - t0), flush=True)
+                next_status = now + args.status_period
+            if "learner" in config["nodes"]:
+                learner_done = obs.learner.get("done") == 1.0
+                evaluated = ("evaluator" not in config["nodes"] or
+                             (obs.metrics and obs.metrics[-1].get("step") == obs.learner.get("step")))
+                if learner_done and evaluated:
+                    break
+                if learner_done:  # wait a little for the last evaluation
+                    done_since = done_since or now
+                    if now - done_since > 10:
+                        break
+            elif all(p.popen.poll() is not None for p in procs):
+                break
+            if args.timeout and now - t0 > args.timeout:
+                status = "timeout"
+                break
+    except (KeyboardInterrupt, ExternalShutdownException):
+        status = "interrupted"
+        print("\n[sm-launch] interrupted; stopping the graph", flush=True)
+    finally:
+        stop_all(procs)
+        for p in procs:
+            rc = p.popen.returncode
+            if rc not in (0, None, -signal.SIGINT) and p.name not in failed and status != "interrupted":
+                failed.append(p.name)
+        elapsed = time.monotonic() - t0
+        try:
+            observer.destroy_node()
+        finally:
+            rclpy.try_shutdown()
+    if failed and status == "completed":
+        status = "failed"
+    summary = write_outputs(config, run_dir, obs, procs, status, failed, elapsed)
+    f = summary["final"]
+    print(f"[sm-launch] {status}: step {f['step']}  loss {_fmt(f['loss'], '.4g')}  Q_p {_fmt(f['Q_p'])}"
+          f"  Q_h {_fmt(f['Q_h'])}  transitions {summary['transitions']['collected']}"
+          f"  (discarded {summary['transitions']['discarded']}, rejected {summary['transitions']['rejected']})")
+    print(f"[sm-launch] run directory: {run_dir}")
+    if failed:
+        print(f"[sm-launch] failed node(s): {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 130 if status == "interrupted" else (2 if status == "timeout" else 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
