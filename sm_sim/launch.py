@@ -365,6 +365,7 @@ def main(argv: list[str] | None = None) -> int:
                 break
         if "explorer" in config["nodes"] and not failed:
             procs.append(start_node("explorer", config["_params"]["explorer"], env, run_dir / "logs"))
+        (run_dir / "pids.json").write_text(json.dumps({p.name: p.popen.pid for p in procs}))
         next_status = 0.0
         done_since: float | None = None
         while True:
