@@ -63,6 +63,8 @@ ENCODING = Topic("/sm/encoding", "std_msgs/msg/Float32MultiArray", STREAM_QOS, "
                  "encoding h of the probe motor grid, N x dim_H (probe, encoding)")
 LEARNER_STATUS = Topic("/sm/learner/status", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "learner",
                        "evaluator, launcher, recorder", "step, loss, learning rate, buffer size, counters")
+SIMULATOR_STATUS = Topic("/sm/simulator/status", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "simulator",
+                         "explorer (flow control), recorder", "messages and commands processed, valid/discarded pairs")
 METRICS = Topic("/sm/metrics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "evaluator",
                 "launcher, recorder", "step, loss, Q_p, Q_h")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "every node",
@@ -70,7 +72,7 @@ DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", STATU
 
 ALL_TOPICS: tuple[Topic, ...] = (
     WORLD_DESCRIPTION, PROBE_MOTOR, PROBE_POSITION, MOTOR_COMMAND, MOTOR_COMMAND_BATCH, JOINT_STATES,
-    SENSATION, TRANSITIONS, TRANSLATION, ENCODING, LEARNER_STATUS, METRICS, DIAGNOSTICS,
+    SENSATION, TRANSITIONS, TRANSLATION, ENCODING, LEARNER_STATUS, SIMULATOR_STATUS, METRICS, DIAGNOSTICS,
 )
 GROUND_TRUTH_TOPICS = frozenset(t.name for t in ALL_TOPICS if t.ground_truth)
 

@@ -19,7 +19,6 @@ from std_msgs.msg import Float32MultiArray, String
 from sm_msgs_py import codecs, topics
 from sm_msgs_py.node import SmNode, run
 
-from sm_sim.nodes.simulator import SIMULATOR_STATUS
 
 
 class MotorSampler:
@@ -71,8 +70,9 @@ class ExplorerNode(SmNode):
         self.pub_batch = self.create_publisher(Float32MultiArray, topics.MOTOR_COMMAND_BATCH.name, topics.STREAM_QOS)
         self.create_subscription(String, topics.WORLD_DESCRIPTION.name,
                                  self.guarded(topics.WORLD_DESCRIPTION.name, self.on_world), topics.LATCHED_QOS)
-        self.create_subscription(DiagnosticArray, SIMULATOR_STATUS,
-                                 self.guarded(SIMULATOR_STATUS, self.on_sim_status), topics.STATUS_QOS)
+        self.create_subscription(DiagnosticArray, topics.SIMULATOR_STATUS.name,
+                                 self.guarded(topics.SIMULATOR_STATUS.name, self.on_sim_status),
+                                 topics.SIMULATOR_STATUS.qos)
         self.create_timer(0.004, self.tick)
 
     def on_world(self, msg: String) -> None:

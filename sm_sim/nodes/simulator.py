@@ -26,7 +26,6 @@ from sm_msgs_py.node import SmNode, run
 
 from sm_sim import Exploration, SimConfigError, make_world
 
-SIMULATOR_STATUS = "/sm/simulator/status"
 _SENSATION_MSG = {"distance": "LaserScan", "rgb": "Image", "abstract": "Float32MultiArray"}
 
 
@@ -88,7 +87,7 @@ class SimulatorNode(SmNode):
         self.pub_sensation = self.create_publisher(msg_type, topics.SENSATION.name, stream)
         self.pub_transitions = self.create_publisher(Float32MultiArray, topics.TRANSITIONS.name, stream)
         self.pub_translation = self.create_publisher(Float32MultiArray, topics.TRANSLATION.name, stream)
-        self.pub_status = self.create_publisher(DiagnosticArray, SIMULATOR_STATUS, topics.STATUS_QOS)
+        self.pub_status = self.create_publisher(DiagnosticArray, topics.SIMULATOR_STATUS.name, topics.SIMULATOR_STATUS.qos)
 
         probe_m, probe_p = self.world.probe_grid()
         self.pub_world.publish(codecs.encode_world_description(self.description))
