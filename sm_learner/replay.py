@@ -1,0 +1,551 @@
+"""Offline replay: train the learner on the transitions recorded in one or more MCAP bags.
+
+``sm-replay BAG [BAG ...] --out DIR --steps N`` (or :func:`replay`) reads every
+``/sm/transitions`` message of the bags (file order, bags in the order given), decodes it with
+the contract codecs, concatenates the rows into one :class:`~sm_learner.data.TransitionData`
+and trains it with the same :class:`~sm_learner.trainer.Trainer` code path and the same
+:class:`~sm_learner.trainer.TrainConfig` semantics as the online learner node
+(``lr_decay_steps`` 0 means half of ``steps``).
+
+Differences from the online node, on purpose:
+
+* the normalisation is fitted on the whole dataset (offline every transition is known before
+  the first step); the node fixes it from its warm-up sample (the first ``warmup`` transitions);
+* the data set does not grow: each mini-batch is drawn uniformly over all transitions.
+
+When the bags hold the probe grid (``/sm/probe/motor``) and its ground-truth positions
+(``/sm/probe/position``), Q_p and Q_h are computed every ``eval_every`` steps. That is the
+experimenter's evaluation: the learner never trains on ground truth (no ground-truth topic
+reaches the training data). Outputs in ``out_dir``: ``metrics.csv`` (:mod:`sm_learner.history`
+format), ``curves.png``, ``projection.png`` (probe grid only), ``checkpoint.pt`` (every
+``eval_every`` steps and at the end; ``resume=True`` continues from it) and
+``replay_summary.json``.
+
+A malformed message is skipped and counted (a warning names the bag, the message and the
+field); a damaged bag contributes its intact prefix and the damage is reported.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import json
+import logging
+import math
+import os
+import sys
+import tempfile
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Optional, Sequence
+
+import numpy as np
+
+from sm_msgs_py import codecs, topics
+from sm_msgs_py.bag import BagDamagedWarning, BagReader
+from sm_msgs_py.errors import ContractError
+
+from .data import TransitionData
+from .errors import CheckpointError, LearnerDataError, TrainingDivergedError
+from .history import COLUMNS, History
+from .trainer import TrainConfig, Trainer
+
+__all__ = ["BagContents", "ReplayError", "ReplayWarning", "load_bags", "main", "replay"]
+
+log = logging.getLogger(__name__)
+
+READ_TOPICS = (topics.WORLD_DESCRIPTION.name, topics.PROBE_MOTOR.name, topics.PROBE_POSITION.name,
+               topics.TRANSITIONS.name)
+CHECKPOINT = "checkpoint.pt"
+METRICS = "metrics.csv"
+SUMMARY = "replay_summary.json"
+CURVES = "curves.png"
+PROJECTION = "projection.png"
+MAX_LISTED_SKIPS = 200          # skipped messages listed one by one in the summary (all are counted)
+# Config fields a resumed run must share with its checkpoint (else it would be another run).
+RESUME_KEYS = ("batch_size", "dim_h", "activation", "seed", "lr_start", "lr_end", "stop_loss")
+
+
+class ReplayError(ValueError):
+    """The bags cannot be replayed (no /sm/transitions, no usable transition, inconsistent sizes)."""
+
+
+class ReplayWarning(UserWarning):
+    """A message was skipped, or the bags disagree about something replay could work around."""
+
+
+def _warn(text: str) -> None:
+    log.warning(text)
+    warnings.warn(text, ReplayWarning, stacklevel=3)
+
+
+# ------------------------------------------------------------------------------------ reading
+@dataclass
+class BagContents:
+    """What replay takes from the bags."""
+
+    data: TransitionData
+    world: Optional[codecs.WorldDescription]
+    probe_motor: Optional[np.ndarray]
+    probe_position: Optional[np.ndarray]
+    sizes_from: str                                   # "world_description" or "first message"
+    skipped: list = field(default_factory=list)       # one dict per skipped message
+    bags: list = field(default_factory=list)          # one report per bag file
+
+    @property
+    def skipped_count(self) -> int:
+        return len(self.skipped)
+
+    @property
+    def damage(self) -> list:
+        return [{"path": b["path"], "error": b["error"], "lost": b["lost"]} for b in self.bags if b["damaged"]]
+
+    @property
+    def can_evaluate(self) -> bool:
+        return self.probe_motor is not None and self.probe_position is not None
+
+
+def _bag_files(path: Path) -> list[Path]:
+    """A bag file, or a rosbag2 bag directory (its ``*.mcap`` files in name order)."""
+    if path.is_dir():
+        files = sorted(p for p in path.glob("*.mcap") if p.is_file())
+        if not files:
+            raise FileNotFoundError(f"bag directory {path} holds no .mcap file")
+        return files
+    if not path.exists():
+        raise FileNotFoundError(f"bag {path} does not exist")
+    if not path.is_file():
+        raise FileNotFoundError(f"bag {path} is not a file")
+    return [path]
+
+
+def _deserialize(raw: bytes, type_name: str, topic: "topics.Topic"):
+    from rclpy.serialization import deserialize_message
+
+    from sm_msgs_py.bag import message_class
+
+    if type_name and type_name != topic.type:
+        raise ContractError("type", type_name, f"{topic.name} must be {topic.type}")
+    try:
+        return deserialize_message(bytes(raw), message_class(topic.type))
+    except Exception as exc:  # noqa: BLE001 - a CDR payload that does not parse
+        raise ContractError("cdr", f"{len(raw)} bytes", f"not a {topic.type}: {exc}") from None
+
+
+def load_bags(bag_paths: Iterable) -> BagContents:
+    """Read and decode the transitions, world description and probe grid of the bags."""
+    if isinstance(bag_paths, (str, os.PathLike)):
+        bag_paths = [bag_paths]
+    files = [f for p in bag_paths for f in _bag_files(Path(p))]
+    if not files:
+        raise ReplayError("no bag given")
+    skipped: list[dict] = []
+    reports: list[dict] = []
+    raw_transitions: list[tuple[dict, int, int, bytes, str]] = []   # (report, index, log time, cdr, type)
+    world = world_from = None
+    probe_m_msgs: list[tuple[Path, Any]] = []
+    probe_p_msgs: list[tuple[Path, Any]] = []
+
+    def skip(path, topic, index, log_time, exc: ContractError, report=None):
+        entry = {"bag": str(path), "topic": topic, "index": index, "log_time_ns": log_time,
+                 "field": exc.field, "reason": str(exc)}
+        skipped.append(entry)
+        if report is not None:
+            report["skipped"] += 1
+        _warn(f"{path}: {topic} message #{index} (log time {log_time}) skipped: field {exc.field}: {exc}")
+
+    for path in files:
+        reader = BagReader(path)
+        bag_topics = reader.topics()
+        if topics.TRANSITIONS.name not in bag_topics:
+            raise ReplayError(f"{path}: bag has no {topics.TRANSITIONS.name} topic "
+                              f"(topics: {sorted(bag_topics) or 'none readable'})")
+        report = {"path": str(path), "transitions_messages": 0, "transitions": 0, "skipped": 0,
+                  "world_description": None, "probe": False, "damaged": False, "error": "", "lost": 0}
+        reports.append(report)
+        counters = {t: 0 for t in READ_TOPICS}
+        for m in reader.messages(READ_TOPICS, decode=False):
+            index = counters[m.topic]
+            counters[m.topic] += 1
+            if m.topic == topics.TRANSITIONS.name:
+                raw_transitions.append((report, index, m.log_time_ns, m.message, m.type_name))
+                continue
+            spec = {t.name: t for t in (topics.WORLD_DESCRIPTION, topics.PROBE_MOTOR, topics.PROBE_POSITION)}[m.topic]
+            try:
+                msg = _deserialize(m.message, m.type_name, spec)
+                if m.topic == topics.WORLD_DESCRIPTION.name:
+                    desc = codecs.decode_world_description(msg)
+                    report["world_description"] = desc.to_dict()
+                    if world is None:
+                        world, world_from = desc, path
+                    elif (len(desc.joint_names), desc.sensation_size) != (len(world.joint_names), world.sensation_size):
+                        raise ReplayError(
+                            f"{path}: world description has {len(desc.joint_names)} motors and sensation size "
+                            f"{desc.sensation_size}, but {world_from} has {len(world.joint_names)} and "
+                            f"{world.sensation_size}: these bags cannot be replayed together")
+                    elif desc.to_dict() != world.to_dict():
+                        _warn(f"{path}: world description differs from {world_from}'s "
+                              f"({desc.world} seed {desc.seed} vs {world.world} seed {world.seed}); "
+                              "training on the union of their transitions")
+                elif m.topic == topics.PROBE_MOTOR.name:
+                    probe_m_msgs.append((path, index, m.log_time_ns, msg))
+                else:
+                    probe_p_msgs.append((path, index, m.log_time_ns, msg))
+            except ContractError as exc:
+                skip(path, m.topic, index, m.log_time_ns, exc, report)
+        report["damaged"] = reader.damaged
+        report["error"] = reader.error
+        report["lost"] = reader.lost
+        report["transitions_messages"] = counters[topics.TRANSITIONS.name]
+
+    # Sizes: the world description when there is one, else the first decodable message.
+    motor_dim = sensation_dim = None
+    sizes_from = "first message"
+    if world is not None:
+        motor_dim, sensation_dim, sizes_from = len(world.joint_names), world.sensation_size, "world_description"
+    blocks: list[codecs.Transitions] = []
+    for report, index, log_time, raw, type_name in raw_transitions:
+        try:
+            batch = codecs.decode_transitions(_deserialize(raw, type_name, topics.TRANSITIONS), motor_dim, sensation_dim)
+        except ContractError as exc:
+            skip(report["path"], topics.TRANSITIONS.name, index, log_time, exc, report)
+            continue
+        if motor_dim is None:
+            motor_dim, sensation_dim = batch.m_t.shape[1], batch.s_t.shape[1]
+        blocks.append(batch)
+        report["transitions"] += len(batch)
+    if not blocks:
+        raise ReplayError(f"no usable {topics.TRANSITIONS.name} message in {', '.join(map(str, files))} "
+                          f"({len(raw_transitions)} read, {len(skipped)} skipped)")
+    data = TransitionData(*(np.concatenate([getattr(b, k) for b in blocks]) for k in ("m_t", "s_t", "m_t1", "s_t1")))
+
+    probe_m = probe_p = None
+    for items, label, cols in ((probe_m_msgs, "motor", motor_dim), (probe_p_msgs, "position", None)):
+        got = None
+        for path, index, log_time, msg in items:
+            topic = topics.PROBE_MOTOR.name if label == "motor" else topics.PROBE_POSITION.name
+            try:
+                arr = codecs.decode_matrix(msg, "probe", label, cols)
+            except ContractError as exc:
+                skip(path, topic, index, log_time, exc, next(r for r in reports if r["path"] == str(path)))
+                continue
+            if got is None:
+                got = arr
+                next(r for r in reports if r["path"] == str(path))["probe"] = True
+            elif arr.shape != got.shape or not np.array_equal(arr, got):
+                _warn(f"{path}: {topic} differs from the first one read; using the first")
+        if label == "motor":
+            probe_m = got
+        else:
+            probe_p = got
+    if (probe_m is None) != (probe_p is None):
+        missing = topics.PROBE_POSITION.name if probe_p is None else topics.PROBE_MOTOR.name
+        _warn(f"no usable {missing} in the bags: Q_p / Q_h are not evaluated")
+        probe_m = probe_p = None
+    elif probe_m is not None and probe_m.shape[0] != probe_p.shape[0]:
+        _warn(f"{topics.PROBE_MOTOR.name} has {probe_m.shape[0]} rows but {topics.PROBE_POSITION.name} has "
+              f"{probe_p.shape[0]}: Q_p / Q_h are not evaluated")
+        probe_m = probe_p = None
+    return BagContents(data, world, probe_m, probe_p, sizes_from, skipped, reports)
+
+
+def _fingerprint(data: TransitionData) -> str:
+    h = hashlib.sha256()
+    for a in data.arrays():
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+# ------------------------------------------------------------------------------------ outputs
+def _clean(x):
+    """JSON-safe: numpy scalars/arrays to Python, NaN/inf to None."""
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    return x
+
+
+def _write_json(path: Path, obj: dict) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(_clean(obj), f, indent=2, sort_keys=True, allow_nan=False)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def _truncate_history(path: Path, from_step: int) -> None:
+    """Drop rows from ``from_step`` on (the steps a resumed run logs again)."""
+    if not path.exists() or path.stat().st_size == 0:
+        return
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows or tuple(rows[0]) != COLUMNS:
+        raise ReplayError(f"{path}: not a metrics history (header {rows[0] if rows else None})")
+    keep = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) < from_step]
+    with open(path, "w", newline="") as f:
+        csv.writer(f).writerows(keep)
+
+
+def _stats(values: Sequence[float]) -> tuple[float, float]:
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return (float(v.mean()), float(v.std())) if v.size else (float("nan"), float("nan"))
+
+
+# ------------------------------------------------------------------------------------ replay
+def replay(bag_paths, out_dir, steps: int, seed: int = 0, dim_h: int = 3, activation: str = "selu",
+           batch_size: int = 100, eval_every: int = 250, lr_decay_steps: int = 0, members: int = 1,
+           device=None, resume: bool = False, progress: bool = True, plots: bool = True,
+           threads: Optional[int] = None) -> dict:
+    """Train offline on the bags' transitions; returns the summary also written to
+    ``out_dir/replay_summary.json``. See the module docstring and docs/replay.md."""
+    for name, value, low in (("steps", steps, 1), ("members", members, 1), ("eval_every", eval_every, 1),
+                             ("batch_size", batch_size, 1), ("dim_h", dim_h, 1), ("lr_decay_steps", lr_decay_steps, 0)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise ValueError(f"{name}={value!r}: expected an integer >= {low}")
+    steps, members, eval_every = int(steps), int(members), int(eval_every)
+    if threads:
+        import torch
+        torch.set_num_threads(int(threads))
+    t_start = time.time()
+    contents = load_bags(bag_paths)
+    data = contents.data
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt, metrics_path, summary_path = out / CHECKPOINT, out / METRICS, out / SUMMARY
+    fingerprint = _fingerprint(data)
+
+    config = TrainConfig(batch_size=int(batch_size), lr_decay_steps=int(lr_decay_steps) or max(1, steps // 2),
+                         max_steps=steps, dim_h=int(dim_h), activation=str(activation), seed=int(seed),
+                         eval_every=eval_every)
+    resumed_from = None
+    if resume and ckpt.exists():
+        trainer = Trainer.load(ckpt, device=device)
+        _check_resume(trainer, config, members, data, bool(lr_decay_steps), ckpt)
+        trainer.config.max_steps = steps
+        trainer.config.eval_every = eval_every
+        resumed_from = trainer.step_count
+        if summary_path.exists():
+            try:
+                previous = json.loads(summary_path.read_text()).get("data_sha256")
+            except (OSError, ValueError):
+                previous = None
+            if previous and previous != fingerprint:
+                _warn(f"{ckpt} was trained on other transitions than these bags hold: "
+                      "the resumed run is not a continuation of the same experiment")
+        _truncate_history(metrics_path, resumed_from)
+        log.info("resumed from %s at step %d", ckpt, resumed_from)
+    else:
+        if resume:
+            _warn(f"--resume: {ckpt} does not exist, starting from step 0")
+        trainer = Trainer(config, data.motor_dim, data.sensation_dim, members=members, device=device)
+        # Offline: the normalisation sees every transition (the online node: its warm-up sample).
+        trainer.fit_normalization([data] * members)
+    sources = [data] * members
+
+    def say(text: str) -> None:
+        if not progress:
+            return
+        try:
+            from tqdm import tqdm
+            tqdm.write(f"[sm-replay] {text}", file=sys.stderr)
+        except ImportError:  # pragma: no cover
+            print(f"[sm-replay] {text}", file=sys.stderr, flush=True)
+
+    state = {"qs": None, "eval_step": None, "ckpt_step": resumed_from}
+    grid, pos = (contents.probe_motor, contents.probe_position) if contents.can_evaluate else (None, None)
+    history = History(metrics_path, append=resumed_from is not None)
+
+    def evaluate(tr: Trainer, step: int, losses) -> None:
+        qs = history.log_trainer(tr, step, np.asarray(losses, dtype=np.float64).reshape(-1), grid, pos)
+        state["qs"], state["eval_step"] = (qs if grid is not None else None), step
+        text = f"step {step}/{steps} loss {np.nanmean(losses) if np.isfinite(losses).any() else float('nan'):.4g}"
+        if grid is not None:
+            text += f" Q_p {np.mean([q['Q_p'] for q in qs]):.4f} Q_h {np.mean([q['Q_h'] for q in qs]):.4f}"
+        say(text)
+
+    def callback(tr: Trainer, step: int, losses) -> None:
+        evaluate(tr, step, losses)
+        tr.save(ckpt)               # atomic: an interruption never damages the previous checkpoint
+        state["ckpt_step"] = step
+
+    say(f"{len(data)} transitions from {len(contents.bags)} bag(s) ({contents.skipped_count} message(s) skipped"
+        f"{', damaged: ' + ', '.join(d['path'] for d in contents.damage) if contents.damage else ''}); "
+        f"{'resuming at step ' + str(resumed_from) if resumed_from is not None else 'training'} to step {steps}, "
+        f"{members} member(s), seed {seed}, on {trainer.device}")
+    interrupted = False
+    error = ""
+    try:
+        # Step 0: the untrained network (loss not measured yet); on resume the checkpoint's step again.
+        evaluate(trainer, trainer.step_count, trainer.last_loss)
+        remaining = max(0, steps - trainer.step_count)
+        if remaining:
+            trainer.train(sources, n_steps=remaining, callback=callback, progress=progress,
+                          eval_every=eval_every)
+        if state["eval_step"] != trainer.step_count:
+            evaluate(trainer, trainer.step_count, trainer.last_loss)
+        if state["ckpt_step"] != trainer.step_count:
+            trainer.save(ckpt)
+            state["ckpt_step"] = trainer.step_count
+    except KeyboardInterrupt:
+        # The trainer may be mid-step: keep the last periodic checkpoint, which --resume continues.
+        interrupted = True
+        error = "interrupted"
+    except TrainingDivergedError as exc:
+        error = f"TrainingDivergedError: {exc}"
+        raise
+    finally:
+        history.close()
+        summary = _clean(_summary(contents, trainer, state, steps, members, seed, resumed_from, interrupted, error,
+                           fingerprint, out, time.time() - t_start))
+        _write_json(summary_path, summary)
+    if plots and not interrupted:
+        from .plots import plot_curves, plot_projection
+        plot_curves(metrics_path, out / CURVES, title=f"replay of {len(data)} transitions, {members} member(s)")
+        summary["files"]["curves"] = str(out / CURVES)
+        if grid is not None:
+            h = trainer.encode(grid)
+            h = h if members == 1 else h[0]
+            plot_projection(h, pos, out / PROJECTION,
+                            title=f"step {trainer.step_count}" + (" (member 0)" if members > 1 else ""))
+            summary["files"]["projection"] = str(out / PROJECTION)
+        _write_json(summary_path, summary)
+    return summary
+
+
+def _check_resume(trainer: Trainer, config: TrainConfig, members: int, data: TransitionData,
+                  explicit_decay: bool, ckpt: Path) -> None:
+    have = trainer.config.to_dict()
+    want = config.to_dict()
+    diff = [f"{k}: checkpoint {have[k]!r}, requested {want[k]!r}" for k in RESUME_KEYS if have[k] != want[k]]
+    if trainer.members != members:
+        diff.append(f"members: checkpoint {trainer.members}, requested {members}")
+    if (trainer.motor_dim, trainer.sensation_dim) != (data.motor_dim, data.sensation_dim):
+        diff.append(f"motor/sensation size: checkpoint {trainer.motor_dim}/{trainer.sensation_dim}, "
+                    f"bags {data.motor_dim}/{data.sensation_dim}")
+    if explicit_decay and have["lr_decay_steps"] != want["lr_decay_steps"]:
+        diff.append(f"lr_decay_steps: checkpoint {have['lr_decay_steps']}, requested {want['lr_decay_steps']}")
+    if diff:
+        raise CheckpointError(f"{ckpt} belongs to another run ({'; '.join(diff)}); "
+                              "use another --out or drop --resume")
+    if have["lr_decay_steps"] != want["lr_decay_steps"]:
+        _warn(f"--steps changed since {ckpt} was written: keeping its lr_decay_steps={have['lr_decay_steps']} "
+              "(the schedule of the run being continued)")
+
+
+def _summary(contents: BagContents, trainer: Trainer, state: dict, steps: int, members: int, seed: int,
+             resumed_from, interrupted: bool, error: str, fingerprint: str, out: Path, wall_s: float) -> dict:
+    losses = np.asarray(trainer.last_loss, dtype=np.float64).reshape(-1)
+    qs = state["qs"]
+    q = {}
+    for key in ("Q_p", "Q_h"):
+        vals = [d[key] for d in qs] if qs else []
+        mean, std = _stats(vals) if vals else (float("nan"), float("nan"))
+        q[key], q[f"{key}_std"], q[f"{key}_members"] = mean, std, vals
+    loss_mean, loss_std = _stats(losses)
+    files = {"metrics": str(out / METRICS), "checkpoint": str(out / CHECKPOINT), "summary": str(out / SUMMARY)}
+    return {
+        "final_step": int(trainer.step_count),
+        "steps": steps,
+        "eval_step": state["eval_step"],
+        "checkpoint_step": state["ckpt_step"],
+        "resumed_from_step": resumed_from,
+        "interrupted": interrupted,
+        "error": error,
+        "loss": loss_mean,
+        "loss_std": loss_std,
+        "loss_members": losses.tolist(),
+        **q,
+        "evaluated": contents.can_evaluate,
+        "transitions": len(contents.data),
+        "motor_dim": contents.data.motor_dim,
+        "sensation_dim": contents.data.sensation_dim,
+        "sizes_from": contents.sizes_from,
+        "data_sha256": fingerprint,
+        "normalization": f"fitted on all {len(contents.data)} transitions"
+                         if resumed_from is None else "from the checkpoint (fitted on all transitions at step 0)",
+        "skipped_messages": contents.skipped_count,
+        "skipped": contents.skipped[:MAX_LISTED_SKIPS],
+        "bags": contents.bags,
+        "damage": contents.damage,
+        "world": contents.world.to_dict() if contents.world is not None else None,
+        "probe_size": int(contents.probe_motor.shape[0]) if contents.can_evaluate else 0,
+        "config": trainer.config.to_dict(),
+        "seed": seed,
+        "seeds": list(trainer.seeds),
+        "members": members,
+        "device": str(trainer.device),
+        "stopped_members": int(np.sum(trainer.stopped)),
+        "wall_s": wall_s,
+        "files": files,
+    }
+
+
+# ------------------------------------------------------------------------------------ CLI
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sm-replay", description="Train the sensorimotor learner offline on recorded MCAP bags "
+        "(same Trainer and TrainConfig as the online learner node; see docs/replay.md).")
+    p.add_argument("bags", nargs="+", metavar="BAG", help="MCAP bag file(s) or rosbag2 bag folder(s)")
+    p.add_argument("--out", required=True, help="output folder (metrics.csv, PNGs, checkpoint.pt, replay_summary.json)")
+    p.add_argument("--steps", type=int, default=10000, help="training steps in all (default 10000; the paper: 2e6)")
+    p.add_argument("--seed", type=int, default=0, help="seed of member 0 (members get seed..seed+K-1)")
+    p.add_argument("--dim-h", type=int, default=3, help="size of the motor encoding h")
+    p.add_argument("--activation", default="selu", choices=("selu", "relu"))
+    p.add_argument("--batch-size", type=int, default=100)
+    p.add_argument("--lr-decay-steps", type=int, default=0, help="linear LR decay length (0: half of --steps)")
+    p.add_argument("--members", type=int, default=1, help="independent networks trained in one batched computation")
+    p.add_argument("--eval-every", type=int, default=250, help="steps between evaluations and checkpoints")
+    p.add_argument("--device", default=None, help="torch device (default: CUDA when present, else CPU)")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt if it exists")
+    p.add_argument("--no-plots", action="store_true", help="skip curves.png and projection.png")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or status lines")
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="[sm-replay] %(levelname)s %(message)s")
+    # Both are logged already: one line per problem is enough.
+    warnings.simplefilter("ignore", ReplayWarning)
+    warnings.simplefilter("ignore", BagDamagedWarning)
+    try:
+        s = replay(args.bags, args.out, args.steps, seed=args.seed, dim_h=args.dim_h, activation=args.activation,
+                   batch_size=args.batch_size, eval_every=args.eval_every, lr_decay_steps=args.lr_decay_steps,
+                   members=args.members, device=args.device, resume=args.resume, progress=not args.quiet,
+                   plots=not args.no_plots, threads=args.threads or None)
+    except (FileNotFoundError, ReplayError, CheckpointError, LearnerDataError, ContractError, ValueError) as exc:
+        print(f"sm-replay: error: {exc}", file=sys.stderr)
+        return 2
+    except TrainingDivergedError as exc:
+        print(f"sm-replay: training diverged: {exc}", file=sys.stderr)
+        return 1
+
+    def fmt(x):
+        return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.4g}"
+
+    q = ""
+    if s["evaluated"]:
+        for key in ("Q_p", "Q_h"):
+            q += f" {key} {fmt(s[key])}" + (f" ± {fmt(s[key + '_std'])}" if s["members"] > 1 else "")
+    print(f"step {s['final_step']} loss {fmt(s['loss'])}{q} | {s['transitions']} transitions, "
+          f"{s['skipped_messages']} skipped, {len(s['damage'])} damaged bag(s) -> {s['files']['summary']}")
+    if s["interrupted"]:
+        print(f"interrupted: checkpoint at step {s['checkpoint_step']} (continue with --resume)", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
