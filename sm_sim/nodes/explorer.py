@@ -61,11 +61,14 @@ class ExplorerNode(SmNode):
         self.sent_messages = 0
         self.sent_commands = 0
         self.sim_messages = 0
+        self.sim_commands = 0
+        self.sim_attempted = 0
         self.sim_valid = 0
         self.sim_seen = False
         self._budget = 0.0
         self._last_tick = time.monotonic()
         self.done = False
+        self._finish_at = 0.0
         self.pub_single = self.create_publisher(JointState, topics.MOTOR_COMMAND.name, topics.STREAM_QOS)
         self.pub_batch = self.create_publisher(Float32MultiArray, topics.MOTOR_COMMAND_BATCH.name, topics.STREAM_QOS)
         self.create_subscription(String, topics.WORLD_DESCRIPTION.name,
@@ -84,8 +87,10 @@ class ExplorerNode(SmNode):
                                    f"target {self.target or 'unbounded'} transitions")
 
     def on_sim_status(self, msg: DiagnosticArray) -> None:
-        v = codecs.decode_metrics(msg, required=("messages", "valid"))
+        v = codecs.decode_metrics(msg, required=("messages", "commands", "attempted", "valid"))
+        self.sim_attempted = int(v["attempted"])
         self.sim_messages = int(v["messages"])
+        self.sim_commands = int(v["commands"])
         self.sim_valid = int(v["valid"])
         self.sim_seen = True
 
@@ -94,7 +99,12 @@ class ExplorerNode(SmNode):
                 "acknowledged": self.sim_messages, "valid": self.sim_valid}
 
     def tick(self) -> None:
-        if self.sampler is None or not self.sim_seen or self.done:
+        if self.done:
+            if self.exit_when_done and time.monotonic() >= self._finish_at:
+                self.publish_diagnostics()
+                self.finish(0)
+            return
+        if self.sampler is None or not self.sim_seen:
             return
         now = time.monotonic()
         if self.rate > 0:
@@ -104,17 +114,19 @@ class ExplorerNode(SmNode):
             self.done = True
             self.get_logger().info(f"target reached: {self.sim_valid} valid transitions "
                                    f"from {self.sent_commands} commands")
-            if self.exit_when_done:
-                self.finish(0)
+            self.publish_diagnostics()  # final counters; exit a moment later so they are delivered
+            self._finish_at = time.monotonic() + 0.5
             return
         while self.sent_messages - self.sim_messages < self.window:
             n = max(self.per_message, 1)
             if self.target:
-                in_flight_pairs = (self.sent_messages - self.sim_messages) * n // 2
-                needed = self.target - self.sim_valid - in_flight_pairs
+                # commands still needed if every pair in flight turns out valid
+                in_flight = self.sent_commands - self.sim_commands
+                half_pair = self.sim_commands - 2 * self.sim_attempted  # a first half awaiting its second
+                needed = 2 * (self.target - self.sim_valid) - in_flight - half_pair
                 if needed <= 0:
                     return
-                n = min(n, 2 * needed) if self.per_message > 1 else n
+                n = min(n, needed)
             if self.rate > 0:
                 if self._budget < n:
                     return
