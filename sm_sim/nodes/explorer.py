@@ -100,8 +100,15 @@ class ExplorerNode(SmNode):
 
     def tick(self) -> None:
         if self.done:
-            if self.exit_when_done and time.monotonic() >= self._finish_at:
+            # Exit a moment after the target, once someone listens to the final counters (a
+            # short-lived explorer may end before discovery has matched its /diagnostics).
+            now = time.monotonic()
+            listened = self._diag_pub.get_subscription_count() > 0
+            if self.exit_when_done and now >= self._finish_at and (listened or now >= self._finish_at + 3):
                 self.publish_diagnostics()
+                self._finish_at = float("inf")
+                self._exit_at = now + 0.3
+            if now >= getattr(self, "_exit_at", float("inf")):
                 self.finish(0)
             return
         if self.sampler is None or not self.sim_seen:
