@@ -8,9 +8,13 @@ independent networks in one batched computation.
 Initialisation (per member, from its own ``torch.Generator`` seeded with the
 member's seed, on CPU, so it does not depend on the device or on K):
 
-* ``init="lecun"`` (default with SELU): LeCun normal weights ``N(0, 1/fan_in)`` and zero bias,
-  the initialisation SELU's self-normalising property assumes
-  (Klambauer et al. 2017).
+* ``init="glorot"`` (default with SELU): Glorot/Xavier uniform weights
+  ``U(-sqrt(6/(fan_in+fan_out)), +sqrt(6/(fan_in+fan_out)))`` and zero bias -- the default of a
+  Keras ``Dense`` layer, i.e. what the paper's Keras/TensorFlow SELU networks used.  Measured on
+  the discrete world (MMT, 3 world seeds, same data): Q_p 0.0102 vs 0.0171 with LeCun after
+  10k steps, 0.0042 vs 0.0066 with the LR decayed over the whole run.
+* ``init="lecun"``: LeCun normal weights ``N(0, 1/fan_in)`` and zero bias, the initialisation
+  SELU's self-normalising property assumes (Klambauer et al. 2017); slower here.
 * ``init="torch"`` (default with ReLU): PyTorch's default ``nn.Linear`` scheme,
   weight and bias ``U(-1/sqrt(fan_in), 1/sqrt(fan_in))``.
 
@@ -31,12 +35,16 @@ PRED_HIDDEN = (200, 150, 100)
 ACTIVATIONS = {"selu": torch.selu, "relu": torch.relu}
 
 
-INITS = ("lecun", "torch")
+INITS = ("lecun", "glorot", "torch")
 
 
 def _init_member(gen: torch.Generator, fan_in: int, fan_out: int, init: str):
     if init == "lecun":
         w = torch.randn(fan_in, fan_out, generator=gen) * (1.0 / math.sqrt(fan_in))
+        b = torch.zeros(1, fan_out)
+    elif init == "glorot":
+        bound = math.sqrt(6.0 / (fan_in + fan_out))
+        w = (torch.rand(fan_in, fan_out, generator=gen) * 2 - 1) * bound
         b = torch.zeros(1, fan_out)
     else:
         bound = 1.0 / math.sqrt(fan_in)
@@ -87,7 +95,7 @@ class SensorimotorNet(nn.Module):
                  activation: str = "selu", members: int = 1,
                  seeds: Sequence[int] | None = None, init: str | None = None):
         super().__init__()
-        init = init or ("lecun" if activation == "selu" else "torch")
+        init = init or ("glorot" if activation == "selu" else "torch")
         if init not in INITS:
             raise ValueError(f"init must be one of {INITS}, got {init!r}")
         self.init = init

@@ -36,7 +36,7 @@ class TrainConfig:
     stop_loss: float = 1e-8
     dim_h: int = 3
     activation: str = "selu"
-    init: str | None = None       # None: "lecun" for selu, "torch" for relu (see model.py)
+    init: str | None = None       # None: "glorot" for selu, "torch" for relu (see model.py)
     seed: int = 0
     eval_every: int = 1000
     status_every: int = 1000      # one-line status period when tqdm is off

@@ -59,8 +59,18 @@ def test_member_forward_matches_plain_mlp():
     torch.testing.assert_close(net.encode(m_t)[k], enc(m_t[k]), rtol=1e-5, atol=1e-6)
 
 
-def test_selu_init_is_lecun_normal():
+def test_selu_init_is_glorot_uniform():
+    # default with SELU = Keras Dense default (glorot_uniform, zero bias), as in the paper
     net = SensorimotorNet(3, 4, members=1, seeds=[0])
+    w = net.pred.weights[1][0]  # 200 -> 150
+    bound = (6 / (200 + 150)) ** 0.5
+    assert w.abs().max().item() <= bound and w.abs().max().item() > 0.95 * bound
+    assert abs(w.std().item() - bound / 3 ** 0.5) < 0.005
+    assert torch.count_nonzero(net.pred.biases[1]) == 0
+
+
+def test_lecun_init_is_lecun_normal():
+    net = SensorimotorNet(3, 4, members=1, seeds=[0], init="lecun")
     w = net.pred.weights[1][0]  # 200 -> 150
     assert abs(w.std().item() - (1 / 200) ** 0.5) < 0.005
     assert torch.count_nonzero(net.pred.biases[1]) == 0

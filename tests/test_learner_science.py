@@ -2,7 +2,8 @@
 representation closer to the sensor position than MM, itself closer than MTM.
 
 2 trials per regime (each with its own world and seeds), 6 networks trained
-batched; short run with the LR schedule compressed (decay over the first half)."""
+batched; short run with the LR decayed linearly 1e-3 -> 1e-5 over the whole run (holding
+1e-5 for half of a short run wastes it: see docs/learner.md, "Training length")."""
 import time
 
 import numpy as np
@@ -49,7 +50,7 @@ def sim_data():
 def test_mmt_below_mm_below_mtm(source):
     torch.set_num_threads(min(2, torch.get_num_threads()))
     data, grids, pos = toy_data() if source == "toyworld" else sim_data()
-    cfg = TrainConfig(lr_decay_steps=STEPS // 2, max_steps=STEPS, seed=7)
+    cfg = TrainConfig(lr_decay_steps=STEPS, max_steps=STEPS, seed=7)
     tr = Trainer(cfg, 3, 4, members=len(data))
     tr.fit_normalization(data)
     t0 = time.time()
@@ -57,5 +58,9 @@ def test_mmt_below_mm_below_mtm(source):
     q = np.array([d["Q_p"] for d in tr.evaluate(np.stack(grids), np.stack(pos))]).reshape(len(WORLD_SEEDS), 3)
     qm = q.mean(0)
     print(f"\nQ_p per trial (rows) MTM/MM/MMT:\n{q}\nmean {qm}  loss {losses}  {time.time() - t0:.1f}s")
-    assert qm[2] < qm[1] < qm[0], qm
+    # fixed behaviour (glorot init, LR decayed over the whole run), sm_sim world:
+    # MTM ~0.21, MM ~0.065, MMT ~0.018 (toy: 0.20 / 0.062 / 0.010); LeCun + half-run decay gave
+    # MMT ~0.04, which the absolute bound below rejects
+    assert qm[2] < 0.5 * qm[1] and qm[1] < 0.5 * qm[0], qm
+    assert qm[2] < 0.03, qm  # MMT captures the metric
     assert qm[0] > 0.1  # MTM captures no spatial structure
