@@ -5,7 +5,7 @@
 the contract codecs, concatenates the rows into one :class:`~sm_learner.data.TransitionData`
 and trains it with the same :class:`~sm_learner.trainer.Trainer` code path and the same
 :class:`~sm_learner.trainer.TrainConfig` semantics as the online learner node
-(``lr_decay_steps`` 0 means half of ``steps``).
+(``lr_decay_steps`` 0 means all of ``steps``).
 
 Differences from the online node, on purpose:
 
@@ -325,7 +325,7 @@ def replay(bag_paths, out_dir, steps: int, seed: int = 0, dim_h: int = 3, activa
     ckpt, metrics_path, summary_path = out / CHECKPOINT, out / METRICS, out / SUMMARY
     fingerprint = _fingerprint(data)
 
-    config = TrainConfig(batch_size=int(batch_size), lr_decay_steps=int(lr_decay_steps) or max(1, steps // 2),
+    config = TrainConfig(batch_size=int(batch_size), lr_decay_steps=int(lr_decay_steps) or max(1, steps),
                          max_steps=steps, dim_h=int(dim_h), activation=str(activation), seed=int(seed),
                          eval_every=eval_every)
     resumed_from = None
@@ -503,7 +503,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dim-h", type=int, default=3, help="size of the motor encoding h")
     p.add_argument("--activation", default="selu", choices=("selu", "relu"))
     p.add_argument("--batch-size", type=int, default=100)
-    p.add_argument("--lr-decay-steps", type=int, default=0, help="linear LR decay length (0: half of --steps)")
+    p.add_argument("--lr-decay-steps", type=int, default=0, help="linear LR decay length (0: all of --steps)")
     p.add_argument("--members", type=int, default=1, help="independent networks trained in one batched computation")
     p.add_argument("--eval-every", type=int, default=250, help="steps between evaluations and checkpoints")
     p.add_argument("--device", default=None, help="torch device (default: CUDA when present, else CPU)")

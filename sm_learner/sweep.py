@@ -48,7 +48,7 @@ def run_world(world: str, regimes: list[str], trials: int, transitions: int, ste
             print(f"[sweep] {world} {r} trial {k}: {len(batch)} transitions "
                   f"({batch.discarded} discarded of {batch.attempted} attempted)", file=sys.stderr, flush=True)
     collect_s = time.time() - t0
-    config = TrainConfig(max_steps=steps, lr_decay_steps=max(1, steps // 2), dim_h=dim_h, activation=activation,
+    config = TrainConfig(max_steps=steps, lr_decay_steps=max(1, steps), dim_h=dim_h, activation=activation,
                          seed=seed, eval_every=eval_every, status_every=max(eval_every, 1))
     trainer = Trainer(config, datasets[0].motor_dim, datasets[0].sensation_dim, members=len(members),
                       seeds=[seed + k for _, k in members], device=device)

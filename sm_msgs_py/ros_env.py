@@ -16,6 +16,7 @@ Every entry point calls :func:`configure` before ``rclpy.init``; launchers and t
 """
 from __future__ import annotations
 
+import atexit
 import fcntl
 import os
 import sys
@@ -28,6 +29,12 @@ DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT")
 # Domain ids 1..100 keep Fast DDS ports inside the usual range on Linux (0 is left to users).
 DOMAIN_RANGE = range(1, 101)
 _held_locks: list[IO[str]] = []
+
+
+@atexit.register
+def _release_locks() -> None:
+    while _held_locks:
+        _held_locks.pop().close()
 
 
 def ros_library_path(env: Mapping[str, str] | None = None) -> str:

@@ -4,7 +4,7 @@ world: discrete          # discrete | arm | arm_rgb
 exploration: MMT         # MTM | MM | MMT
 seed: 0                  # run seed: the world, the explorer (seed + 1) and the learner derive from it
 transitions: 200000      # valid transitions collected by the explorer
-steps: 12000             # learner training steps (the paper: 2e6)
+steps: 15000            # learner training steps (the paper: 2e6); the learning rate decays over all of them
 nodes: [recorder, simulator, learner, evaluator, explorer]
 parameters:              # per-node ROS parameters (see README, "Nodes")
   simulator:

@@ -48,7 +48,7 @@ def sim_data():
 
 @pytest.mark.parametrize("source", ["toyworld", "sm_sim"])
 def test_mmt_below_mm_below_mtm(source):
-    torch.set_num_threads(min(2, torch.get_num_threads()))
+    torch.set_num_threads(1)  # the suite shares 2 cores; one thread avoids OpenMP contention
     data, grids, pos = toy_data() if source == "toyworld" else sim_data()
     cfg = TrainConfig(lr_decay_steps=STEPS, max_steps=STEPS, seed=7)
     tr = Trainer(cfg, 3, 4, members=len(data))

@@ -73,7 +73,7 @@ def test_replay_trains_and_writes_outputs(bag, tmp_path):
     assert s["final_step"] == STEPS and s["transitions"] == N_TRANSITIONS
     assert s["skipped_messages"] == 0 and s["damage"] == [] and s["evaluated"]
     assert s["sizes_from"] == "world_description" and (s["motor_dim"], s["sensation_dim"]) == (3, 4)
-    assert s["config"]["lr_decay_steps"] == STEPS // 2 and s["config"]["max_steps"] == STEPS  # node semantics
+    assert s["config"]["lr_decay_steps"] == STEPS and s["config"]["max_steps"] == STEPS  # node semantics
     for f in ("metrics.csv", "curves.png", "projection.png", "checkpoint.pt", "replay_summary.json"):
         assert (out / f).stat().st_size > 0, f
     on_disk = json.loads((out / "replay_summary.json").read_text())
@@ -168,7 +168,7 @@ def test_same_as_trainer_directly(sim, bag, tmp_path):
     n = 120
     s = replay(bag, tmp_path / "out", n, seed=5, eval_every=40, **FAST)
     data = TransitionData.from_batch(batch)
-    tr = Trainer(TrainConfig(lr_decay_steps=n // 2, max_steps=n, seed=5, eval_every=40), 3, 4)
+    tr = Trainer(TrainConfig(lr_decay_steps=n, max_steps=n, seed=5, eval_every=40), 3, 4)
     tr.fit_normalization(data)
     losses = tr.train(data, n_steps=n, progress=False)
     assert s["loss"] == float(losses[0])

@@ -35,12 +35,12 @@ class LearnerNode(SmNode):
         super().__init__("sm_learner")
         p = self.param
         self.steps = int(p("steps", 10000, "training steps in all (the paper: 2e6)"))
-        decay = int(p("lr_decay_steps", 0, "steps of the linear learning-rate decay (0: half of steps)"))
+        decay = int(p("lr_decay_steps", 0, "steps of the linear learning-rate decay (0: the whole run; the paper: 1e6 of 2e6)"))
         self.config = TrainConfig(
             batch_size=int(p("batch_size", 100, "transitions per mini-batch")),
             lr_start=float(p("lr_start", 1e-3, "initial learning rate")),
             lr_end=float(p("lr_end", 1e-5, "final learning rate")),
-            lr_decay_steps=decay or max(1, self.steps // 2),
+            lr_decay_steps=decay or max(1, self.steps),
             max_steps=self.steps,
             stop_loss=float(p("stop_loss", 1e-8, "stop when a mini-batch loss falls below this")),
             dim_h=int(p("dim_h", 3, "size of the motor encoding h")),
