@@ -68,6 +68,7 @@ class LearnerNode(SmNode):
         self.last_loss = float("nan")
         self.done = False
         self._rate = 0.0
+        self._reported_step = -1
         self._stop = threading.Event()
 
         self.pub_status = self.create_publisher(DiagnosticArray, topics.LEARNER_STATUS.name, topics.LEARNER_STATUS.qos)
@@ -131,7 +132,8 @@ class LearnerNode(SmNode):
                 if step >= self.steps or self.trainer.stopped.all():
                     if not self.done:
                         self.done = True
-                        self._report()
+                        # the status says done; the encoding is only new if this step was not reported yet
+                        self._report(encoding=self._reported_step != step)
                         self.get_logger().info(f"done: step {step}, loss {self.last_loss:.4g}")
                         if self.exit_when_done:
                             self.finish(0)
@@ -148,15 +150,16 @@ class LearnerNode(SmNode):
             self.get_logger().error(f"training stopped: {exc}")
             self.finish(1)
 
-    def _report(self) -> None:
+    def _report(self, encoding: bool = True) -> None:
         tr = self.trainer
         step = tr.step_count
+        self._reported_step = step
         self.pub_status.publish(codecs.encode_metrics(
             {"step": step, "loss": self.last_loss, "lr": float(np.asarray(tr.lr()).reshape(-1)[0]),
              "buffer": len(self.buffer) if self.buffer is not None else 0, "received": self.received,
              "rejected": self.rejections.total, "steps_per_s": self._rate, "done": int(self.done)},
             self.get_name(), stamp_ns=self.now_ns()))
-        if self.probe is not None:
+        if encoding and self.probe is not None:
             self.pub_encoding.publish(codecs.encode_matrix(tr.encode(self.probe), "probe", "encoding"))
         if self.checkpoint and step > 0:
             tr.save(self.checkpoint)

@@ -1,0 +1,93 @@
+"""Short real runs of the whole graph: MMT beats MTM, and the bag holds every topic, counted.
+
+Two launcher runs on the discrete world (a few thousand steps each). Q_p under MMT must fall
+clearly below Q_p under MTM; the MMT run's bag must hold every topic of the contract with the
+message counts the run's own counters predict; and the bag must replay offline.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sm_msgs_py import codecs, ros_env, topics
+from sm_msgs_py.bag import BagReader, bag_summary
+from proc_util import REPO
+
+pytestmark = pytest.mark.integration
+
+TRANSITIONS, STEPS, EVAL_EVERY = 40000, 3000, 500
+
+
+def run_launcher(run_dir, exploration: str) -> dict:
+    env = ros_env.child_env(None)
+    env.pop("ROS_DOMAIN_ID", None)
+    out = subprocess.run([sys.executable, "-m", "sm_sim.launch", "--run-dir", str(run_dir), "--exploration", exploration,
+                          "--transitions", str(TRANSITIONS), "--steps", str(STEPS), "--seed", "0",
+                          "-p", f"learner.eval_every={EVAL_EVERY}", "--status-period", "5"],
+                         cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("graph_science")
+    return {r: (base / r, run_launcher(base / r, r)) for r in ("MMT", "MTM")}
+
+
+def test_mmt_beats_mtm_through_the_graph(runs):
+    q = {r: s["final"]["Q_p"] for r, (_, s) in runs.items()}
+    for r, (_, s) in runs.items():
+        assert s["status"] == "completed" and s["final"]["step"] == STEPS, s
+        assert s["transitions"]["collected"] == TRANSITIONS and s["transitions"]["rejected"] == 0
+        assert s["transitions"]["received_by_learner"] == TRANSITIONS
+    assert q["MMT"] < 0.6 * q["MTM"], q
+    assert q["MMT"] < 0.05, q
+
+
+def test_bag_holds_every_topic_with_expected_counts(runs):
+    run_dir, s = runs["MMT"]
+    info = bag_summary(run_dir / "run.mcap")
+    assert info["indexed"] and not info["damaged"]
+    counts = info["message_counts"]
+    missing = {t.name for t in topics.ALL_TOPICS} - set(counts)
+    assert not missing, missing
+    assert counts[topics.WORLD_DESCRIPTION.name] == counts[topics.PROBE_MOTOR.name] == 1
+    assert counts[topics.PROBE_POSITION.name] == 1
+    commands = s["transitions"]["commands"]
+    assert commands == 2 * TRANSITIONS  # the discrete world discards nothing
+    assert counts[topics.MOTOR_COMMAND_BATCH.name] == commands // 100
+    # one live echo per command message
+    assert counts[topics.JOINT_STATES.name] == counts[topics.SENSATION.name] == commands // 100
+    assert counts[topics.TRANSLATION.name] == counts[topics.TRANSITIONS.name]
+    # one encoding and one evaluation per report: step 0, every EVAL_EVERY steps, and the final one
+    reports = STEPS // EVAL_EVERY + 1
+    assert counts[topics.ENCODING.name] >= reports and counts[topics.METRICS.name] == counts[topics.ENCODING.name]
+    assert counts[topics.LEARNER_STATUS.name] >= counts[topics.ENCODING.name]
+    # every transition row is in the bag, exactly once, with its ground-truth translation row
+    rows = translation_rows = 0
+    reader = BagReader(run_dir / "run.mcap")
+    for msg in reader.messages(topics=[topics.TRANSITIONS.name, topics.TRANSLATION.name]):
+        if msg.topic == topics.TRANSITIONS.name:
+            rows += len(codecs.decode_transitions(msg.message, 3, 4))
+        else:
+            translation_rows += len(codecs.decode_translations(msg.message)[0])
+    assert rows == translation_rows == TRANSITIONS
+    assert not reader.damaged
+
+
+def test_recorded_bag_replays_offline(runs, tmp_path):
+    from sm_learner.replay import replay
+
+    run_dir, _ = runs["MMT"]
+    result = replay([run_dir / "run.mcap"], tmp_path / "replay", steps=200, eval_every=100, progress=False,
+                    plots=False, threads=1)
+    assert result["transitions"] == TRANSITIONS and result["skipped_messages"] == 0 and not result["damage"]
+    assert result["final_step"] == 200 and result["evaluated"] and result["probe_size"] == 125
+    assert 0 < result["Q_p"] < 1 and np.isfinite(result["loss"])
+    saved = json.loads((tmp_path / "replay" / "replay_summary.json").read_text())
+    assert saved["final_step"] == 200
