@@ -24,7 +24,11 @@ if [ "$want" != "$have" ]; then
     echo "[setup] installing ${SM_TORCH_SPEC:-torch==2.13.0}"
     "$VPY" -m pip install -q "${SM_TORCH_SPEC:-torch==2.13.0}"
   fi
-  echo "[setup] installing the project and its test extra"
-  "$VPY" -m pip install -q -e "$ROOT[test]"
+  echo "[setup] installing the project and its test extra (log: $VENV/install.log)"
+  if ! "$VPY" -m pip install -q -e "$ROOT[test]" > "$VENV/install.log" 2>&1; then
+    cat "$VENV/install.log" >&2
+    echo "[setup] pip install failed; see above" >&2
+    exit 1
+  fi
   echo "$want" > "$STAMP"
 fi
