@@ -123,28 +123,42 @@ class Exploration:
         m = self.world.validate_motor(motor)
         if m.shape[0] != 1:
             raise SimConfigError("motor", motor, "step() takes exactly one command")
-        idx = self.commands
-        self._translation_before(idx)
-        t = self.translation.copy()
-        s, v = self.world.sense(m, t[None])
-        ok = bool(v[0])
-        sens = s[0].copy() if ok else None
-        self.commands += 1
-        half = idx % 2
-        res = StepResult(sensation=sens, valid=ok, translation=t, index=idx, half=half)
-        if half == 0:
-            self._pending = (m[0].copy(), sens, t)
-            return res
-        m0, s0, t0 = self._pending
-        self._pending = None
-        self.attempted += 1
-        if s0 is None or not ok:
-            self.discarded += 1
-            res.discarded = True
-        else:
-            res.transition = Transition(m0.astype(np.float32), s0, m[0].astype(np.float32), sens,
-                                        t0.astype(np.float32), t.astype(np.float32))
-        return res
+        return self.step_many(m)[0]
+
+    def step_many(self, motors: np.ndarray) -> list[StepResult]:
+        """Feed K consecutive motor commands (K, n_m) at once: exactly ``[step(m) for m in motors]``
+        (same translations, sensations, pairs and counters), with one vectorised ``sense`` call.
+        The whole batch is validated first, so a bad command changes nothing."""
+        m = self.world.validate_motor(motors)
+        n = m.shape[0]
+        ts = np.empty((n, 2))
+        for i in range(n):
+            self._translation_before(self.commands + i)
+            ts[i] = self.translation
+        sensed, valid = self.world.sense(m, ts)
+        results = []
+        for i in range(n):
+            idx = self.commands
+            self.commands += 1
+            ok = bool(valid[i])
+            sens = sensed[i].copy() if ok else None
+            t = ts[i].copy()
+            half = idx % 2
+            res = StepResult(sensation=sens, valid=ok, translation=t, index=idx, half=half)
+            results.append(res)
+            if half == 0:
+                self._pending = (m[i].copy(), sens, t)
+                continue
+            m0, s0, t0 = self._pending
+            self._pending = None
+            self.attempted += 1
+            if s0 is None or not ok:
+                self.discarded += 1
+                res.discarded = True
+            else:
+                res.transition = Transition(m0.astype(np.float32), s0, m[i].astype(np.float32), sens,
+                                            t0.astype(np.float32), t.astype(np.float32))
+        return results
 
     # -- batch path -------------------------------------------------------------------------
     def _translations_for(self, k0: int, c: int, rng: np.random.Generator):

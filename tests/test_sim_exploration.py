@@ -165,3 +165,39 @@ def test_step_equals_collect_property(seed, regime, block, name, n1, n2):
     for f in FIELDS:
         assert np.array_equal(got[f], np.concatenate([getattr(b1, f), getattr(b2, f)])), f
     assert es.counters == e.counters
+
+
+@pytest.mark.parametrize("name", ["discrete", "arm", "arm_rgb"])
+@pytest.mark.parametrize("regime", REGIMES)
+def test_step_many_equals_repeated_step(name, regime):
+    """The simulator node's batched path gives exactly what one command at a time gives."""
+    w = make_world(name, 2)
+    motors = w.sample_motor(np.random.default_rng(9), 301)   # odd: a pair straddles two batches
+    one = Exploration(w, regime, 2, block_size=5)
+    singles = [one.step(m) for m in motors]
+    many = Exploration(w, regime, 2, block_size=5)
+    batched = []
+    for chunk in np.array_split(motors, [1, 40, 41, 200]):   # batches of 1, 39, 1, 159 and 101
+        batched += many.step_many(chunk)
+    assert many.counters == one.counters and many.commands == one.commands == 301
+    for a, b in zip(singles, batched):
+        assert (a.valid, a.index, a.half, a.discarded) == (b.valid, b.index, b.half, b.discarded)
+        assert np.array_equal(a.translation, b.translation)
+        assert (a.sensation is None) == (b.sensation is None)
+        if a.sensation is not None:
+            assert np.array_equal(a.sensation, b.sensation)
+        assert (a.transition is None) == (b.transition is None)
+        if a.transition is not None:
+            for f in FIELDS:
+                assert np.array_equal(getattr(a.transition, f), getattr(b.transition, f)), f
+
+
+def test_step_many_rejects_a_bad_batch_whole():
+    w = make_world("discrete", 0)
+    e = Exploration(w, "MMT", 0)
+    good = w.sample_motor(np.random.default_rng(0), 4)
+    bad = good.copy()
+    bad[2, 1] = np.nan
+    with pytest.raises(Exception, match="motor"):
+        e.step_many(bad)
+    assert e.commands == 0 and e.counters == {"attempted": 0, "discarded": 0, "valid": 0}

@@ -136,15 +136,14 @@ class SimulatorNode(SmNode):
             self._publish_status()
 
     def _apply(self, motors: np.ndarray) -> None:
-        last = None
-        for m in motors:
-            res = self.exploration.step(m)
-            self.commands += 1
-            last = (m, res)
-            if res.transition is not None:
-                self._rows.append(res.transition)
-        if self.echo_samples and last is not None:
-            self._echo(*last)
+        try:
+            results = self.exploration.step_many(motors)
+        except SimConfigError as exc:  # the decoders already check; keep the core's word too
+            raise ContractError("position", motors.tolist(), exc.reason) from None
+        self.commands += len(results)
+        self._rows.extend(r.transition for r in results if r.transition is not None)
+        if self.echo_samples and results:
+            self._echo(motors[-1], results[-1])
         if len(self._rows) >= self.per_message:
             self.flush()
 
