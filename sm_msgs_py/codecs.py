@@ -239,6 +239,9 @@ def decode_motor_state(msg: Any, joint_names: Sequence[str] | None = None,
         raise ContractError("position", f"{pos.size} values", f"for {len(names)} joint names")
     _finite("position", pos)
     if low is not None or high is not None:
+        for name, bound in (("low", low), ("high", high)):
+            if bound is not None and np.ndim(bound) and np.size(bound) != pos.size:
+                raise ContractError("position", f"{pos.size} values", f"the motor range has {np.size(bound)} joints")
         lo = np.broadcast_to(np.asarray(-np.inf if low is None else low, dtype=np.float64), pos.shape)
         hi = np.broadcast_to(np.asarray(np.inf if high is None else high, dtype=np.float64), pos.shape)
         out = (pos < lo) | (pos > hi)
@@ -397,8 +400,12 @@ class WorldDescription:
         bounds = {}
         for key in ("motor_low", "motor_high"):
             v = d[key]
-            if not isinstance(v, list) or len(v) != len(names) or not all(
-                    isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v):
+            def finite(x: Any) -> bool:
+                try:
+                    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(float(x))
+                except OverflowError:
+                    return False
+            if not isinstance(v, list) or len(v) != len(names) or not all(finite(x) for x in v):
                 raise ContractError(key, v, f"expected {len(names)} finite numbers")
             bounds[key] = tuple(float(x) for x in v)
         for i, (lo, hi) in enumerate(zip(bounds["motor_low"], bounds["motor_high"])):
@@ -436,4 +443,6 @@ def decode_world_description(msg: Any) -> WorldDescription:
         payload = json.loads(msg.data)
     except json.JSONDecodeError as exc:
         raise ContractError("data", msg.data[:60], f"not JSON ({exc.msg})") from None
+    except (RecursionError, ValueError) as exc:  # absurd nesting, oversized numbers
+        raise ContractError("data", msg.data[:60], f"not usable JSON ({type(exc).__name__})") from None
     return WorldDescription.from_dict(payload)

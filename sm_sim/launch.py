@@ -34,7 +34,6 @@ NODE_MODULES = {
     "explorer": "sm_sim.nodes.explorer",
 }
 START_ORDER = ("recorder", "simulator", "learner", "evaluator", "explorer")
-STOP_ORDER = ("explorer", "simulator", "learner", "evaluator", "recorder")
 DEFAULT_CONFIG = Path(__file__).with_name("launch_default.yaml")
 REPO_BAGS = Path.cwd() / "bags"
 
@@ -107,10 +106,11 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
 def node_parameters(config: dict[str, Any], run_dir: Path) -> dict[str, dict[str, Any]]:
     """Each node's ROS parameters, seeds derived from the run seed."""
     seed = int(config["seed"])
-    params = {name: dict(config["parameters"].get(name) or {}) for name in NODE_MODULES}
-    params["simulator"].update(world=config["world"], exploration=config["exploration"], seed=seed)
-    params["explorer"].update(seed=seed + 1, transitions=int(config["transitions"]))
-    params["learner"].update(seed=seed, steps=int(config["steps"]))
+    derived = {"simulator": dict(world=config["world"], exploration=config["exploration"], seed=seed),
+               "explorer": dict(seed=seed + 1, transitions=int(config["transitions"])),
+               "learner": dict(seed=seed, steps=int(config["steps"]))}
+    # derived from the run's flags, then the config's and -p's per-node values on top (they win)
+    params = {name: {**derived.get(name, {}), **(config["parameters"].get(name) or {})} for name in NODE_MODULES}
     params["learner"].setdefault("checkpoint", str(run_dir / "checkpoint.pt"))
     params["recorder"].setdefault("output", str(run_dir / "run.mcap"))
     return params
@@ -158,15 +158,19 @@ def start_node(name: str, params: dict[str, Any], env: dict[str, str], log_dir: 
     popen = subprocess.Popen(cmd, env=env, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                              start_new_session=True, preexec_fn=_die_with_parent)
     handle.close()
-    return Proc(name, popen, log, expected_exit=(name == "explorer"))
+    ends_itself = name == "explorer" or (name == "learner" and bool(params.get("exit_when_done")))
+    return Proc(name, popen, log, expected_exit=ends_itself)
 
 
 def stop_all(procs: list[Proc], grace: float = 15.0) -> None:
-    """SIGINT every node, the recorder last (so it keeps the final messages); SIGKILL laggards."""
-    def stop(group: list[Proc]) -> None:
+    """SIGINT the nodes stage by stage, upstream first (the explorer, then the simulator, which
+    publishes its last partial batch, then learner and evaluator, the recorder last, so it keeps
+    the final messages); SIGKILL any that outlive ``grace``."""
+    stages = (("explorer",), ("simulator",), ("learner", "evaluator"), ("recorder",))
+    for stage in stages:
+        group = [p for p in procs if p.name in stage and p.popen.poll() is None]
         for p in group:
-            if p.popen.poll() is None:
-                p.popen.send_signal(signal.SIGINT)
+            p.popen.send_signal(signal.SIGINT)
         deadline = time.monotonic() + grace
         for p in group:
             try:
@@ -174,8 +178,6 @@ def stop_all(procs: list[Proc], grace: float = 15.0) -> None:
             except subprocess.TimeoutExpired:
                 p.popen.kill()
                 p.popen.wait()
-    stop([p for p in procs if p.name != "recorder"])
-    stop([p for p in procs if p.name == "recorder"])
 
 
 # ---------------------------------------------------------------------- observer
@@ -231,6 +233,9 @@ def make_observer(observed: Observed):
     return node
 
 
+OBSERVED_TOPICS = {"/sm/encoding", "/sm/learner/status"}
+
+
 def readiness(nodes: list[str]) -> dict[str, int]:
     """Subscriber counts that must be matched before the explorer may start (volatile
     streams are lost on subscribers that join late)."""
@@ -245,6 +250,8 @@ def readiness(nodes: list[str]) -> dict[str, int]:
     add(topics.ENCODING.name, "evaluator", "recorder")
     add(topics.LEARNER_STATUS.name, "evaluator", "recorder")
     add(topics.SENSATION.name, "recorder")
+    for topic in OBSERVED_TOPICS & set(need):  # the launcher's own observer subscribes there too
+        need[topic] += 1
     return need
 
 
@@ -307,7 +314,8 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
                   "Q_p": final.get("Q_p"), "Q_h": final.get("Q_h")},
         "transitions": {"collected": int(sim.get("valid", 0)), "discarded": int(sim.get("discarded", 0)),
                         "attempted": int(sim.get("attempted", 0)), "commands": int(sim.get("commands", 0)),
-                        "received_by_learner": int(obs.learner.get("received", 0)),
+                        "received_by_learner": int(max(obs.learner.get("received", 0),
+                                                       obs.diagnostics.get("sm_learner", {}).get("received", 0))),
                         "rejected": sum(rejected.values()), "rejected_by_node": rejected},
         "paths": {"bag": str(bag_path), "checkpoint": str(checkpoint) if checkpoint.exists() else None,
                   "metrics": str(metrics_csv), "plots": plots, "logs": {p.name: str(p.log) for p in procs}},
@@ -383,7 +391,10 @@ def main(argv: list[str] | None = None) -> int:
             if now >= next_status:
                 print(progress_line(config, obs, now - t0), flush=True)
                 next_status = now + args.status_period
-            if "learner" in config["nodes"]:
+            explorer = next((p for p in procs if p.name == "explorer"), None)
+            target = int(config["_params"]["explorer"].get("transitions", 0) or 0)
+            collecting = explorer is not None and target > 0 and explorer.popen.poll() is None
+            if "learner" in config["nodes"] and not collecting:
                 learner_done = obs.learner.get("done") == 1.0
                 evaluated = ("evaluator" not in config["nodes"] or
                              (obs.metrics and obs.metrics[-1].get("step") == obs.learner.get("step")))
@@ -398,6 +409,10 @@ def main(argv: list[str] | None = None) -> int:
             if args.timeout and now - t0 > args.timeout:
                 status = "timeout"
                 break
+        if status == "completed":  # the nodes' 1 Hz counters: take a fresh set before stopping
+            t_end = time.monotonic() + 1.5
+            while time.monotonic() < t_end:
+                rclpy.spin_once(observer, timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         status = "interrupted"
         print("\n[sm-launch] interrupted; stopping the graph", flush=True)

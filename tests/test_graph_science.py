@@ -91,3 +91,30 @@ def test_recorded_bag_replays_offline(runs, tmp_path):
     assert 0 < result["Q_p"] < 1 and np.isfinite(result["loss"])
     saved = json.loads((tmp_path / "replay" / "replay_summary.json").read_text())
     assert saved["final_step"] == 200
+
+
+def test_learner_node_resumes_from_its_checkpoint(tmp_path):
+    """A second run with resume=true continues the first run's schedule from its checkpoint."""
+    env = ros_env.child_env(None)
+    env.pop("ROS_DOMAIN_ID", None)
+    ckpt = tmp_path / "shared_checkpoint.pt"
+
+    def launch(run: str, steps: int, resume: bool) -> dict:
+        out = subprocess.run([sys.executable, "-m", "sm_sim.launch", "--run-dir", str(tmp_path / run),
+                              "--transitions", "5000", "--steps", str(steps), "--nodes",
+                              "simulator,learner,explorer", "-p", f"learner.checkpoint={ckpt}",
+                              "-p", f"learner.resume={'true' if resume else 'false'}", "-p", "learner.eval_every=100",
+                              "-p", f"learner.lr_decay_steps=600"],
+                             cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+        return json.loads((tmp_path / run / "summary.json").read_text())
+
+    first = launch("first", 300, resume=False)
+    assert first["final"]["step"] == 300 and ckpt.exists()
+    from sm_learner.trainer import Trainer
+    assert Trainer.load(ckpt).step_count == 300
+    second = launch("second", 600, resume=True)
+    assert second["final"]["step"] == 600
+    log = (tmp_path / "second" / "logs" / "learner.log").read_text()
+    assert "resumed from" in log and "at step 300" in log
+    assert Trainer.load(ckpt).step_count == 600

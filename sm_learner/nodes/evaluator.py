@@ -27,6 +27,7 @@ class EvaluatorNode(SmNode):
         self.positions: np.ndarray | None = None
         self.status: dict[str, float] = {}
         self.evaluations = 0
+        self.last_step = -1
         self.pending: np.ndarray | None = None
         self.pub_metrics = self.create_publisher(DiagnosticArray, topics.METRICS.name, topics.METRICS.qos)
         self.create_subscription(Float32MultiArray, topics.PROBE_POSITION.name,
@@ -38,17 +39,25 @@ class EvaluatorNode(SmNode):
 
     def on_positions(self, msg: Float32MultiArray) -> None:
         self.positions = codecs.decode_matrix(msg, "probe", "position").astype(np.float64)
-        if self.pending is not None:
+        if self.pending is not None and self._fresh_status():
             h, self.pending = self.pending, None
             self._evaluate(h)
 
     def on_status(self, msg: DiagnosticArray) -> None:
         self.status = codecs.decode_metrics(msg, required=("step", "loss"))
+        if self.pending is not None and self.positions is not None and self._fresh_status():
+            h, self.pending = self.pending, None
+            self._evaluate(h)
+
+    def _fresh_status(self) -> bool:
+        """The learner publishes its status, then the encoding of that step; the two topics
+        are not ordered, so an encoding that arrives first waits for its status."""
+        return int(self.status.get("step", -1)) != self.last_step
 
     def on_encoding(self, msg: Float32MultiArray) -> None:
         h = codecs.decode_matrix(msg, "probe", "encoding").astype(np.float64)
-        if self.positions is None:
-            self.pending = h  # evaluate as soon as the ground truth arrives
+        if self.positions is None or not self._fresh_status():
+            self.pending = h  # evaluate once the ground truth and this step's status are here
             return
         self._evaluate(h)
 
@@ -59,6 +68,7 @@ class EvaluatorNode(SmNode):
         q = dissimilarities(h, self.positions)
         step = int(self.status.get("step", -1))
         loss = float(self.status.get("loss", math.nan))
+        self.last_step = step
         values = {"step": step, "loss": loss, "Q_p": float(q["Q_p"]), "Q_h": float(q["Q_h"])}
         self.pub_metrics.publish(codecs.encode_metrics(values, self.get_name(), stamp_ns=self.now_ns()))
         self.evaluations += 1

@@ -22,6 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float32MultiArray, String
 
 from sm_msgs_py import codecs, topics
+from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import SmNode, run
 
 from sm_learner.data import ReplayBuffer
@@ -54,6 +55,12 @@ class LearnerNode(SmNode):
         self.resume = bool(p("resume", False, "resume from the checkpoint file if it exists"))
         self.device = str(p("device", "", "torch device ('' = CUDA when present, else CPU)")) or None
         self.exit_when_done = bool(p("exit_when_done", False, "exit after the last step"))
+        self.explicit_decay = decay > 0
+        for name, value in (("steps", self.steps), ("batch_size", self.config.batch_size),
+                            ("warmup", self.warmup), ("eval_every", self.eval_every),
+                            ("buffer_capacity", self.capacity)):
+            if value < 1:
+                raise ValueError(f"parameter {name}={value}: must be a positive integer")
         threads = int(p("torch_threads", 1, "torch CPU threads (1 avoids contention with the other nodes)"))
         if threads > 0:
             torch.set_num_threads(threads)
@@ -109,7 +116,12 @@ class LearnerNode(SmNode):
     def _make_trainer(self) -> Trainer:
         if self.resume and self.checkpoint and os.path.exists(self.checkpoint):
             trainer = Trainer.load(self.checkpoint, device=self.device)
-            self.get_logger().info(f"resumed from {self.checkpoint} at step {trainer.step_count}")
+            # this run's length wins; the schedule is the checkpoint's unless given explicitly
+            trainer.config.max_steps = self.steps
+            if self.explicit_decay:
+                trainer.config.lr_decay_steps = self.config.lr_decay_steps
+            self.get_logger().info(f"resumed from {self.checkpoint} at step {trainer.step_count} "
+                                   f"(continuing to {self.steps}, lr decay over {trainer.config.lr_decay_steps})")
             return trainer
         trainer = Trainer(self.config, self.buffer.motor_dim, self.buffer.sensation_dim, device=self.device)
         trainer.fit_normalization(self.buffer)
@@ -142,6 +154,9 @@ class LearnerNode(SmNode):
                 chunk = min(self.eval_every - step % self.eval_every, 20, self.steps - step)
                 t0 = time.perf_counter()
                 losses = self.trainer.train(self.buffer, n_steps=chunk, progress=False, eval_every=10**12)
+                if self.trainer.step_count == step:  # no progress possible: the trainer's own limit
+                    self.steps = step
+                    continue
                 self._rate = chunk / max(time.perf_counter() - t0, 1e-9)
                 self.last_loss = float(np.asarray(losses).reshape(-1)[0])
                 if self.trainer.step_count % self.eval_every == 0:
@@ -159,8 +174,13 @@ class LearnerNode(SmNode):
              "buffer": len(self.buffer) if self.buffer is not None else 0, "received": self.received,
              "rejected": self.rejections.total, "steps_per_s": self._rate, "done": int(self.done)},
             self.get_name(), stamp_ns=self.now_ns()))
-        if encoding and self.probe is not None:
-            self.pub_encoding.publish(codecs.encode_matrix(tr.encode(self.probe), "probe", "encoding"))
+        probe = self.probe
+        if probe is not None and probe.shape[1] != tr.motor_dim:  # arrived before the sizes were known
+            self.rejections.reject(topics.PROBE_MOTOR.name, ContractError(
+                "layout.dim[motor].size", probe.shape[1], f"the motor has {tr.motor_dim} components"))
+            self.probe = probe = None
+        if encoding and probe is not None:
+            self.pub_encoding.publish(codecs.encode_matrix(tr.encode(probe), "probe", "encoding"))
         if self.checkpoint and step > 0:
             tr.save(self.checkpoint)
 

@@ -113,6 +113,10 @@ class ExplorerNode(SmNode):
             return
         if self.sampler is None or not self.sim_seen:
             return
+        # a status from the simulator does not prove our command publisher has matched yet
+        publisher = self.pub_batch if self.per_message > 1 else self.pub_single
+        if publisher.get_subscription_count() == 0:
+            return
         now = time.monotonic()
         if self.rate > 0:
             self._budget = min(self._budget + self.rate * (now - self._last_tick), max(self.rate, self.per_message))

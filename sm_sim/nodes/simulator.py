@@ -41,9 +41,14 @@ def motor_values(world) -> list[list[float]] | None:
 
 
 def world_description(world, exploration: str) -> codecs.WorldDescription:
+    """What the agent may know: joints, motor ranges (and lattice), sensation kind and size.
+
+    The world's other parameters (segment lengths, objects, ray angles, translation
+    amplitude) would give away the kinematics p(m) and the room; they stay out of this
+    latched topic, which the learner subscribes to, and go to the simulator's log instead.
+    """
     d = world.describe()
-    core = {"world", "seed", "joint_names", "motor_low", "motor_high", "sensation_kind", "sensation_size"}
-    params = {k: v for k, v in d.items() if k not in core}
+    params = {}
     values = motor_values(world)
     if values is not None:
         params["motor_values"] = values
@@ -108,7 +113,7 @@ class SimulatorNode(SmNode):
         self.create_timer(0.1, lambda: self._publish_status(0.0))
         self.get_logger().info(
             f"world={world_name} seed={seed} exploration={regime} sensation={self.kind}[{self.world.sensation_size}] "
-            f"probe grid {probe_m.shape[0]} states")
+            f"probe grid {probe_m.shape[0]} states; world parameters (not published): {self.world.describe()}")
 
     # ------------------------------------------------------------------ input
     def _check_range(self, motors: np.ndarray, field: str) -> None:
@@ -163,6 +168,9 @@ class SimulatorNode(SmNode):
             self.pub_translation.publish(codecs.encode_translations(stack("translation_t"),
                                                                     stack("translation_t1")))
             self.published += len(chunk)
+
+    def close(self) -> None:
+        self.flush()  # a partial batch of valid transitions is published, not lost, at shutdown
 
     def counters(self) -> dict[str, float]:
         c = self.exploration.counters
