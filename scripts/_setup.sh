@@ -3,7 +3,11 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PY="${SM_PYTHON:-python3.11}"
-command -v "$PY" >/dev/null 2>&1 || PY=python3
+"$PY" -c 'import sys' >/dev/null 2>&1 || PY=python3
+if ! "$PY" -c 'import sys; sys.exit(sys.version_info < (3, 10))' >/dev/null 2>&1; then
+  echo "[setup] need Python >= 3.10 (3.11 tested); found: $("$PY" --version 2>&1). Set SM_PYTHON=/path/to/python3.11" >&2
+  exit 1
+fi
 VENV="$ROOT/.venv"
 STAMP="$VENV/.sm_setup_stamp"
 
@@ -13,14 +17,15 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 VPY="$VENV/bin/python"
 
-want="$(cat "$ROOT/pyproject.toml" "$ROOT/scripts/_setup.sh" | sha256sum | cut -d' ' -f1)"
+want="$( (cat "$ROOT/pyproject.toml" "$ROOT/scripts/_setup.sh"; echo "${SM_TORCH_SPEC:-}"; "$VPY" --version) | sha256sum | cut -d' ' -f1)"
 have="$(cat "$STAMP" 2>/dev/null || true)"
 if [ "$want" != "$have" ]; then
   "$VPY" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
   # torch first: on this machine 'torch==2.13.0' resolves to a CPU build already on disk.
   # Elsewhere the same pin (or SM_TORCH_SPEC, e.g. a CUDA build) comes from the index; the
-  # project itself accepts any torch>=2.2, so a GPU build already installed is kept.
-  if ! "$VPY" -c "import torch" >/dev/null 2>&1; then
+  # project itself accepts any torch>=2.2, so a GPU build already installed is kept. An
+  # explicit SM_TORCH_SPEC is always (re)applied.
+  if [ -n "${SM_TORCH_SPEC:-}" ] || ! "$VPY" -c "import torch" >/dev/null 2>&1; then
     echo "[setup] installing ${SM_TORCH_SPEC:-torch==2.13.0}"
     "$VPY" -m pip install -q "${SM_TORCH_SPEC:-torch==2.13.0}"
   fi

@@ -273,3 +273,91 @@ def test_random_diagnostics_decode_or_raise_contract_error(pairs):
         return
     assert set(out) == {k for k, _ in pairs}
     assert isinstance(msg, DiagnosticArray)
+
+
+# ------------------------------------------------------------------ property: valid messages, one field broken
+MUTATIONS = ("label", "size", "stride", "offset", "drop", "extra", "nan", "inf", "rows")
+
+
+def mutate_layout(msg: Float32MultiArray, how: str, where: int, value_index: int) -> None:
+    dims = msg.layout.dim
+    d = dims[where % len(dims)]
+    if how == "label":
+        d.label = d.label + "_"
+    elif how == "size":
+        d.size += 1
+    elif how == "stride":
+        d.stride += 1
+    elif how == "offset":
+        msg.layout.data_offset = 1
+    elif how == "drop":
+        msg.data = array.array("f", list(msg.data)[:-1])
+    elif how == "extra":
+        msg.data = array.array("f", list(msg.data) + [0.0])
+    elif how in ("nan", "inf"):
+        msg.data[value_index % len(msg.data)] = float(how)
+    elif how == "rows":
+        dims[0].size += 1
+        dims[0].stride = dims[0].size * sum(x.size for x in dims[1:])
+
+
+@FAST
+@given(st.integers(1, 12), st.integers(1, 4), st.integers(1, 10), st.sampled_from(MUTATIONS),
+       st.integers(0, 10), st.integers(0, 10**6))
+def test_one_broken_field_of_a_valid_batch_is_always_rejected(n, n_m, n_s, how, where, value_index):
+    rng = np.random.default_rng(n * 31 + n_m)
+    arrs = [rng.standard_normal((n, w)).astype(np.float32) for w in (n_m, n_s, n_m, n_s)]
+    msg = codecs.encode_transitions(*arrs)
+    assert len(codecs.decode_transitions(msg, n_m, n_s)) == n       # valid before the mutation
+    mutate_layout(msg, how, where, value_index)
+    with pytest.raises(ContractError):
+        codecs.decode_transitions(msg, n_m, n_s)
+
+
+@FAST
+@given(st.integers(1, 20), st.integers(1, 5), st.sampled_from(MUTATIONS), st.integers(0, 10), st.integers(0, 10**6),
+       st.sampled_from(["matrix", "translations", "abstract"]))
+def test_one_broken_field_of_every_labelled_array_is_rejected(n, d, how, where, value_index, kind):
+    rng = np.random.default_rng(n + 7 * d)
+    if kind == "matrix":
+        msg = codecs.encode_matrix(rng.standard_normal((n, d)).astype(np.float32), "probe", "encoding")
+        decode = lambda m: codecs.decode_matrix(m, "probe", "encoding", d)  # noqa: E731
+    elif kind == "translations":
+        msg = codecs.encode_translations(rng.standard_normal((n, 2)), rng.standard_normal((n, 2)))
+        decode = codecs.decode_translations
+    else:
+        msg = codecs.encode_sensation(rng.standard_normal(d).astype(np.float32), "abstract")
+        decode = lambda m: codecs.decode_sensation(m, d)  # noqa: E731
+    decode(msg)
+    mutate_layout(msg, how, where, value_index)
+    with pytest.raises(ContractError):
+        decode(msg)
+
+
+json_values = st.recursive(st.none() | st.booleans() | st.integers(-10**400, 10**400) | st.floats() | st.text(max_size=5),
+                           lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=5), inner, max_size=4),
+                           max_leaves=12)
+
+
+@FAST
+@given(st.fixed_dictionaries({}, optional={
+    "world": json_values | st.sampled_from(["arm", "discrete"]),
+    "joint_names": json_values | st.just(["a", "b"]),
+    "motor_low": json_values | st.just([0, 0]),
+    "motor_high": json_values | st.just([1, 2]),
+    "sensation_kind": json_values | st.sampled_from(["distance", "rgb", "abstract"]),
+    "sensation_size": json_values | st.integers(-3, 60),
+    "seed": json_values, "parameters": json_values}))
+def test_random_world_descriptions_decode_or_raise_contract_error(d):
+    import json as _json
+    try:
+        text = _json.dumps(d)
+    except (ValueError, OverflowError):
+        return
+    try:
+        desc = codecs.decode_world_description(String(data=text))
+    except ContractError:
+        return
+    assert len(desc.joint_names) == len(desc.motor_low) == len(desc.motor_high)
+    assert all(lo < hi for lo, hi in zip(desc.motor_low, desc.motor_high))
+    assert desc.sensation_size > 0 and desc.sensation_kind in codecs.SENSATION_KINDS
