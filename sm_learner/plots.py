@@ -13,6 +13,17 @@ from .history import read_history  # noqa: E402
 from .metrics import affine_projection  # noqa: E402
 
 
+def _save(fig, out_png, title: str | None) -> Path:
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out = Path(out_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
 def _mean_std(hist, key):
     steps = np.unique(hist["step"])
     mean, std = [], []
@@ -51,14 +62,7 @@ def plot_curves(histories, out_png, title: str | None = None) -> Path:
     axes[0].set_yscale("log")
     if any(histories):
         axes[0].legend()
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+    return _save(fig, out_png, title)
 
 
 def plot_projection(h, p, out_png, title: str | None = None) -> Path:
@@ -84,11 +88,4 @@ def plot_projection(h, p, out_png, title: str | None = None) -> Path:
     ax1.set_aspect("equal", adjustable="datalim")
     ax1.legend(fontsize=8)
     ax1.set_title("affine projection of h into P space")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+    return _save(fig, out_png, title)
