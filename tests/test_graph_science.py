@@ -118,3 +118,32 @@ def test_learner_node_resumes_from_its_checkpoint(tmp_path):
     log = (tmp_path / "second" / "logs" / "learner.log").read_text()
     assert "resumed from" in log and "at step 300" in log
     assert Trainer.load(ckpt).step_count == 600
+
+
+@pytest.mark.parametrize("world, sensation_type, size", [("arm", "sensor_msgs/msg/LaserScan", 10),
+                                                         ("arm_rgb", "sensor_msgs/msg/Image", 48)])
+def test_arm_worlds_run_through_the_graph(tmp_path, world, sensation_type, size):
+    """The arm worlds end to end: discarded pairs are counted, never published, and the bag's
+    sensations have the world's type and size."""
+    env = ros_env.child_env(None)
+    env.pop("ROS_DOMAIN_ID", None)
+    out = subprocess.run([sys.executable, "-m", "sm_sim.launch", "--run-dir", str(tmp_path), "--world", world,
+                          "--transitions", "3000", "--steps", "200", "--seed", "1", "-p", "learner.eval_every=100",
+                          "-p", "learner.warmup=500"] + (["-p", "learner.dim_h=25"] if world == "arm_rgb" else []),
+                         cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    t = s["transitions"]
+    assert t["collected"] == 3000 and t["discarded"] > 0 and t["attempted"] == t["collected"] + t["discarded"]
+    assert t["commands"] == 2 * t["attempted"] and t["received_by_learner"] == 3000
+    assert s["final"]["step"] == 200 and 0 < s["final"]["Q_p"] < 1
+    info = bag_summary(tmp_path / "run.mcap")
+    assert info["types"][topics.SENSATION.name] == sensation_type
+    reader = BagReader(tmp_path / "run.mcap")
+    sensations = [codecs.decode_sensation(m.message) for m in reader.messages(topics=[topics.SENSATION.name])]
+    assert sensations and all(v.shape == (size,) for v in sensations)
+    rows = sum(len(codecs.decode_transitions(m.message, 3, size))
+               for m in reader.messages(topics=[topics.TRANSITIONS.name]))
+    assert rows == 3000  # discarded pairs never reach the data
+    h = [codecs.decode_matrix(m.message, "probe", "encoding") for m in reader.messages(topics=[topics.ENCODING.name])]
+    assert h[-1].shape == (512, 25 if world == "arm_rgb" else 3)
