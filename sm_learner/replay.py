@@ -122,16 +122,11 @@ def _bag_files(path: Path) -> list[Path]:
 
 
 def _deserialize(raw: bytes, type_name: str, topic: "topics.Topic"):
-    from rclpy.serialization import deserialize_message
-
-    from sm_msgs_py.bag import message_class
+    from sm_msgs_py.bag import deserialize
 
     if type_name and type_name != topic.type:
         raise ContractError("type", type_name, f"{topic.name} must be {topic.type}")
-    try:
-        return deserialize_message(bytes(raw), message_class(topic.type))
-    except Exception as exc:  # noqa: BLE001 - a CDR payload that does not parse
-        raise ContractError("cdr", f"{len(raw)} bytes", f"not a {topic.type}: {exc}") from None
+    return deserialize(raw, topic.type)
 
 
 def load_bags(bag_paths: Iterable) -> BagContents:

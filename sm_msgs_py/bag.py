@@ -160,6 +160,17 @@ def message_class(type_name: str) -> type:
     return getattr(import_module(f"{pkg}.{ns}"), name)
 
 
+def deserialize(raw: bytes, type_name: str) -> Any:
+    """A CDR payload (as stored in a bag) back to its message; ContractError if it does not parse."""
+    from rclpy.serialization import deserialize_message
+
+    from .errors import ContractError
+    try:
+        return deserialize_message(bytes(raw), message_class(type_name))
+    except Exception as exc:  # noqa: BLE001 - any failure of the C deserializer
+        raise ContractError("cdr", f"{len(raw)} bytes", f"not a {type_name}: {exc}") from None
+
+
 def _type_name_of(msg: Any) -> str:
     cls = type(msg)
     return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"

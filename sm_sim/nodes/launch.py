@@ -59,7 +59,7 @@ def load_config(path: str | None) -> dict[str, Any]:
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="sm-launch", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("--config", help="YAML run config (defaults: sm_sim/launch_default.yaml)")
+    ap.add_argument("--config", help="YAML run config (defaults: sm_sim/nodes/launch_default.yaml)")
     ap.add_argument("--world", choices=("discrete", "arm", "arm_rgb"))
     ap.add_argument("--exploration", choices=("MTM", "MM", "MMT"))
     ap.add_argument("--seed", type=int, help="run seed; every node's seed derives from it")
