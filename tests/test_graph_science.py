@@ -147,3 +147,31 @@ def test_arm_worlds_run_through_the_graph(tmp_path, world, sensation_type, size)
     assert rows == 3000  # discarded pairs never reach the data
     h = [codecs.decode_matrix(m.message, "probe", "encoding") for m in reader.messages(topics=[topics.ENCODING.name])]
     assert h[-1].shape == (512, 25 if world == "arm_rgb" else 3)
+
+
+def test_split_run_two_launchers_one_domain(tmp_path):
+    """The multi-machine recipe on one host: a learner-only launcher, and a robot-side launcher
+    that waits for the remote learner, explores, and ends when that learner is done."""
+    import os
+    env = ros_env.child_env(None)
+    domain = os.environ["ROS_DOMAIN_ID"]  # this test run's private domain, shared by both sides
+    common = [sys.executable, "-m", "sm_sim.nodes.launch", "--domain-id", domain, "--transitions", "4000",
+              "--steps", "300", "-p", "learner.eval_every=100", "-p", "learner.warmup=500", "--status-period", "5"]
+    gpu = subprocess.Popen(common + ["--run-dir", str(tmp_path / "gpu"), "--nodes", "learner"], cwd=REPO, env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        robot = subprocess.run(common + ["--run-dir", str(tmp_path / "robot"), "--nodes",
+                                         "simulator,evaluator,explorer", "--wait-for", "learner"],
+                               cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+        gpu_out, _ = gpu.communicate(timeout=120)
+    finally:
+        if gpu.poll() is None:
+            gpu.kill()
+            gpu.wait()
+    assert robot.returncode == 0, robot.stdout[-2000:] + robot.stderr[-2000:]
+    assert gpu.returncode == 0, gpu_out[-2000:]
+    r = json.loads((tmp_path / "robot" / "summary.json").read_text())
+    g = json.loads((tmp_path / "gpu" / "summary.json").read_text())
+    assert r["final"]["step"] == g["final"]["step"] == 300 and 0 < r["final"]["Q_p"] < 1
+    # the learner may finish its 300 steps before the last batches arrive: it needs its warm-up at least
+    assert r["transitions"]["collected"] == 4000 and 500 <= g["transitions"]["received_by_learner"] <= 4000

@@ -67,6 +67,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--steps", type=int, help="training steps of the learner")
     ap.add_argument("--run-dir", help="run directory (default bags/<run-id>/)")
     ap.add_argument("--nodes", help="comma-separated nodes to start (default: all): " + ",".join(START_ORDER))
+    ap.add_argument("--wait-for", default="", metavar="NODES",
+                    help="nodes running elsewhere (e.g. learner,evaluator on another machine): wait for their "
+                         "subscriptions before exploring, and end when the remote learner is done")
     ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID to use (default: a free private one)")
     ap.add_argument("--discovery", choices=ros_env.DISCOVERY_RANGES,
                     help="DDS discovery range (default LOCALHOST; SUBNET to span machines)")
@@ -88,9 +91,11 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
             config[key] = value
     if args.nodes:
         config["nodes"] = [n.strip() for n in args.nodes.split(",") if n.strip()]
-    unknown = [n for n in config["nodes"] if n not in NODE_MODULES]
-    if unknown:
-        raise SystemExit(f"--nodes: unknown node(s) {unknown}; known: {', '.join(START_ORDER)}")
+    config["remote_nodes"] = [n.strip() for n in args.wait_for.split(",") if n.strip()]
+    for flag, names in (("--nodes", config["nodes"]), ("--wait-for", config["remote_nodes"])):
+        unknown = [n for n in names if n not in NODE_MODULES]
+        if unknown:
+            raise SystemExit(f"{flag}: unknown node(s) {unknown}; known: {', '.join(START_ORDER)}")
     for item in args.param:
         target, _, value = item.partition("=")
         node, _, name = target.partition(".")
@@ -358,7 +363,8 @@ def main(argv: list[str] | None = None) -> int:
         for name in START_ORDER:
             if name in config["nodes"] and name != "explorer":
                 procs.append(start_node(name, config["_params"][name], env, run_dir / "logs"))
-        need = readiness(config["nodes"]) if "explorer" in config["nodes"] else {}
+        present = config["nodes"] + config["remote_nodes"]  # local and remote nodes of the graph
+        need = readiness(present) if "explorer" in config["nodes"] else {}
         deadline = time.monotonic() + args.ready_timeout
         while need:
             rclpy.spin_once(observer, timeout_sec=0.1)
@@ -394,9 +400,9 @@ def main(argv: list[str] | None = None) -> int:
             explorer = next((p for p in procs if p.name == "explorer"), None)
             target = int(config["_params"]["explorer"].get("transitions", 0) or 0)
             collecting = explorer is not None and target > 0 and explorer.popen.poll() is None
-            if "learner" in config["nodes"] and not collecting:
+            if "learner" in present and not collecting:
                 learner_done = obs.learner.get("done") == 1.0
-                evaluated = ("evaluator" not in config["nodes"] or
+                evaluated = ("evaluator" not in present or
                              (obs.metrics and obs.metrics[-1].get("step") == obs.learner.get("step")))
                 if learner_done and evaluated:
                     break
