@@ -96,9 +96,6 @@ def run_case(world: str, transitions: int, per_message: int, log_path: str) -> d
                 "sm_explorer" in diag and diag.get("sm_learner", {}).get("received", -1) >= seen["rows"]
                 and diag.get("sm_simulator", {}).get("published", -1) >= seen["rows"]):
             rclpy.spin_once(node, timeout_sec=0.05)
-        if os.environ.get("SM_BENCH_DEBUG"):
-            print("debug", per_message, seen, {k: {kk: v.get(kk) for kk in ("received", "published", "sent_commands")}
-                                                for k, v in diag.items()}, file=sys.stderr)
         steps_per_s = status.get("steps_per_s", float("nan"))
     finally:
         reap(procs)
