@@ -25,7 +25,6 @@ from sm_msgs_py import ros_env
 DOMAIN = ros_env.claim_domain_id()
 ros_env.configure(os.environ, DOMAIN)
 
-import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from std_msgs.msg import Float32MultiArray  # noqa: E402

@@ -5,10 +5,10 @@ import sys
 import time
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 
 from sm_msgs_py import topics
 from bag_messages import latched_message, stream_messages
+from proc_node import serve_until_signal, wait_matched
 
 
 def main() -> None:
@@ -18,24 +18,16 @@ def main() -> None:
     latched = node.create_publisher(type(latched_message()), topics.WORLD_DESCRIPTION.name, topics.LATCHED_QOS)
     streams = stream_messages(count, seed)
     pubs = {name: node.create_publisher(type(msgs[0]), name, topics.STREAM_QOS) for name, msgs in streams.items()}
-    try:
-        latched.publish(latched_message())
-        print("latched", flush=True)
-        deadline = time.monotonic() + 60
-        while any(p.get_subscription_count() == 0 for p in pubs.values()) and time.monotonic() < deadline:
-            rclpy.spin_once(node, timeout_sec=0.05)
-        time.sleep(0.5)  # let the subscriptions' side of the match settle
-        for k in range(count):
-            for name, msgs in streams.items():
-                pubs[name].publish(msgs[k])
-            time.sleep(0.002)
-        print("done", flush=True)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    latched.publish(latched_message())
+    print("latched", flush=True)
+    wait_matched(node, pubs.values())
+    time.sleep(0.5)  # let the subscriptions' side of the match settle
+    for k in range(count):
+        for name, msgs in streams.items():
+            pubs[name].publish(msgs[k])
+        time.sleep(0.002)
+    print("done", flush=True)
+    serve_until_signal(node)
 
 
 if __name__ == "__main__":

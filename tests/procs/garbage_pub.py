@@ -6,11 +6,11 @@ import time
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float32MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float32MultiArray
 
 from sm_msgs_py import codecs, topics
+from proc_node import serve_until_signal, wait_matched
 
 
 def garbage():
@@ -57,9 +57,7 @@ def main() -> None:
     for topic, msg in msgs:
         if (topic, type(msg)) not in pubs:
             pubs[(topic, type(msg))] = node.create_publisher(type(msg), topic, topics.STREAM_QOS)
-    deadline = time.monotonic() + 30
-    while any(p.get_subscription_count() == 0 for p in pubs.values()) and time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.05)
+    wait_matched(node, pubs.values(), timeout=30)
     time.sleep(0.5)
     for topic, msg in msgs:
         pubs[(topic, type(msg))].publish(msg)
@@ -72,12 +70,7 @@ def main() -> None:
         good.publish(codecs.encode_motor_state(m, ["m1", "m2", "m3"]))
         time.sleep(0.001)
     print("sent", len(msgs), "garbage and", good_pairs, "good pairs", flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        rclpy.try_shutdown()
+    serve_until_signal(node)
 
 
 if __name__ == "__main__":
