@@ -81,7 +81,7 @@ def test_bag_holds_every_topic_with_expected_counts(runs):
 
 
 def test_recorded_bag_replays_offline(runs, tmp_path):
-    from sm_learner.replay import replay
+    from sm_learner.nodes.replay import replay
 
     run_dir, _ = runs["MMT"]
     result = replay([run_dir / "run.mcap"], tmp_path / "replay", steps=200, eval_every=100, progress=False,

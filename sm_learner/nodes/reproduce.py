@@ -24,10 +24,10 @@ import torch
 
 from sm_sim import REGIMES, Exploration, make_world
 
-from .data import TransitionData
-from .history import History
-from .plots import plot_curves, plot_projection
-from .trainer import TrainConfig, Trainer
+from ..data import TransitionData
+from ..history import History
+from ..plots import plot_curves, plot_projection
+from ..trainer import TrainConfig, Trainer
 
 
 def run_world(world: str, regimes: list[str], trials: int, transitions: int, steps: int, out: Path,

@@ -47,10 +47,10 @@ from sm_msgs_py import codecs, topics
 from sm_msgs_py.bag import BagDamagedWarning, BagReader
 from sm_msgs_py.errors import ContractError
 
-from .data import TransitionData
-from .errors import CheckpointError, LearnerDataError, TrainingDivergedError
-from .history import COLUMNS, History
-from .trainer import TrainConfig, Trainer
+from ..data import TransitionData
+from ..errors import CheckpointError, LearnerDataError, TrainingDivergedError
+from ..history import COLUMNS, History
+from ..trainer import TrainConfig, Trainer
 
 __all__ = ["BagContents", "ReplayError", "ReplayWarning", "load_bags", "main", "replay"]
 
@@ -405,7 +405,7 @@ def replay(bag_paths, out_dir, steps: int, seed: int = 0, dim_h: int = 3, activa
                            fingerprint, out, time.time() - t_start))
         _write_json(summary_path, summary)
     if plots and not interrupted:
-        from .plots import plot_curves, plot_projection
+        from ..plots import plot_curves, plot_projection
         plot_curves(metrics_path, out / CURVES, title=f"replay of {len(data)} transitions, {members} member(s)")
         summary["files"]["curves"] = str(out / CURVES)
         if grid is not None:
