@@ -171,6 +171,11 @@ def deserialize(raw: bytes, type_name: str) -> Any:
         raise ContractError("cdr", f"{len(raw)} bytes", f"not a {type_name}: {exc}") from None
 
 
+def _absolute(topic: str) -> str:
+    """Bags hold absolute topic names; a relative one is taken in the root namespace."""
+    return topic if topic.startswith("/") else "/" + topic
+
+
 def _type_name_of(msg: Any) -> str:
     cls = type(msg)
     return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
@@ -254,7 +259,9 @@ class BagWriter:
     # -- topics
     def add_topic(self, name: str, type_name: str, qos: Any = None, type_hash_str: Optional[str] = None) -> int:
         """Declare a topic (schema + channel); ``qos`` is a QoSProfile, a list of them (the offers
-        seen on the graph) or a ready YAML string. Returns the channel id. Idempotent per name."""
+        seen on the graph) or a ready YAML string. Returns the channel id. Idempotent per name.
+        A relative name (``sm/transitions``) is stored under the root namespace (``/sm/transitions``)."""
+        name = _absolute(name)
         if name in self._channels:
             if self._types[name] != _full_name(type_name):
                 raise ValueError(f"topic {name} already added as {self._types[name]}, not {type_name}")
@@ -293,6 +300,7 @@ class BagWriter:
     # -- messages
     def write_raw(self, topic: str, cdr_bytes: bytes, log_time_ns: int, publish_time_ns: Optional[int] = None) -> None:
         """Store CDR bytes exactly as given (as a raw subscription delivered them)."""
+        topic = _absolute(topic)
         if topic not in self._channels:
             raise KeyError(f"topic {topic} was not added (call add_topic first)")
         self._check_open()
@@ -310,6 +318,7 @@ class BagWriter:
     def write(self, topic: str, msg: Any, log_time_ns: int, publish_time_ns: Optional[int] = None) -> None:
         """Serialize ``msg`` with :func:`sm_msgs_py.cdr.serialize` (what DDS would deliver) and store it;
         adds the topic (without QoS) on first use."""
+        topic = _absolute(topic)
         if topic not in self._channels:
             self.add_topic(topic, _type_name_of(msg))
         self.write_raw(topic, cdr.serialize(msg), log_time_ns, publish_time_ns)
@@ -465,7 +474,7 @@ class BagReader:
     # -- messages
     def messages(self, topics: Optional[Iterable[str]] = None, decode: bool = True) -> Iterator[BagMessage]:
         """Yield every intact message (optionally only on ``topics``), in file order."""
-        wanted = set(topics) if topics is not None else None
+        wanted = {_absolute(t) for t in topics} if topics is not None else None
         scan = self._scan = _Scan(per_topic={t: 0 for t in wanted} if wanted else {})
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}

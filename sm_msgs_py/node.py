@@ -4,14 +4,27 @@ Nodes are thin shells; this keeps their shells short and alike:
 ``run(MyNode)`` configures the ROS environment, spins until SIGINT/SIGTERM or until the node
 asks to finish, and shuts down cleanly. :class:`Rejections` counts malformed input and logs
 a throttled warning naming the field and value, so a node keeps serving good messages.
+
+Parameters the ROS way (:meth:`SmNode.param`): typed from the default, described, ranged
+(``integer_range`` / ``floating_point_range``, shown by ``ros2 param describe``), read-only unless
+the node can act on a change; an integer given for a float parameter is taken as a float; an
+impossible value (wrong type, out of range, not one of the choices) stops the node at start with a
+:class:`ParameterError` that names the node, the parameter and the value.
+
+Executors: each node spins one :class:`SingleThreadedExecutor` (its callbacks share state and
+need no parallelism); a node with its own worker thread (the learner) guards what both touch
+with a lock. A node class can ask for a :class:`MultiThreadedExecutor` with ``executor_threads``,
+and must then put its callbacks in explicit callback groups.
 """
 from __future__ import annotations
 
+import math
 import os
 import sys
 import threading
 import time
 from collections import Counter
+from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from . import ros_env
@@ -19,13 +32,68 @@ from . import ros_env
 ros_env.configure(os.environ)
 
 import rclpy  # noqa: E402
-from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor  # noqa: E402
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,  # noqa: E402
+                                SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException  # noqa: E402
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 
 from . import codecs, topics  # noqa: E402
 from .errors import ContractError  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+
+
+class ParameterError(ValueError):
+    """A node parameter with an impossible value; the message names node, parameter and value."""
+
+    def __init__(self, node: str, name: str, value: Any, reason: str) -> None:
+        self.node, self.name, self.value, self.reason = node, name, value, reason
+        super().__init__(f"{node}: parameter {name}={value!r}: {reason}")
+
+
+_INT_MAX = 2**63 - 1
+_TYPE_NAMES = {bool: "bool", int: "integer", float: "double", str: "string", list: "array"}
+
+
+def _type_name(value: Any) -> str:
+    return _TYPE_NAMES.get(type(value), type(value).__name__)
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """What :meth:`SmNode.param` checks a value against (at start and on a later set)."""
+
+    name: str
+    default: Any
+    low: float | None = None
+    high: float | None = None
+    choices: tuple | None = None
+
+    def check(self, value: Any) -> str | None:
+        """Why ``value`` is impossible, or None."""
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if self.choices is not None and value not in self.choices:
+                return f"must be one of {', '.join(map(repr, self.choices))}"
+            return None
+        if isinstance(value, float) and not math.isfinite(value):
+            return "must be a finite number"
+        if self.low is not None and value < self.low:
+            return f"must be >= {self.low}" + (f" and <= {self.high}" if self.high is not None else "")
+        if self.high is not None and value > self.high:
+            return f"must be <= {self.high}" + (f" and >= {self.low}" if self.low is not None else "")
+        if self.choices is not None and value not in self.choices:
+            return f"must be one of {', '.join(map(repr, self.choices))}"
+        return None
+
+    def bounds_text(self) -> str:
+        if self.choices is not None:
+            return "one of " + ", ".join(map(str, self.choices))
+        if self.low is None and self.high is None:
+            return ""
+        lo = "-inf" if self.low is None else str(self.low)
+        hi = "inf" if self.high is None else str(self.high)
+        return f"range [{lo}, {hi}]"
 
 
 class Rejections:
@@ -39,6 +107,13 @@ class Rejections:
         self._lock = threading.Lock()
 
     def reject(self, topic: str, error: Exception) -> None:
+        """Count a rejected message on ``topic`` (relative names are resolved: the counters and the
+        warning name the topic as it is on the graph, namespace included)."""
+        if not topic.startswith("/"):
+            try:
+                topic = self.node.resolve_topic_name(topic)
+            except Exception:  # noqa: BLE001 - a name rcl cannot resolve is still worth counting
+                pass
         with self._lock:
             self.counts[topic] += 1
             now = time.monotonic()
@@ -49,32 +124,113 @@ class Rejections:
 
     @property
     def total(self) -> int:
-        return sum(self.counts.values())
+        with self._lock:
+            return sum(self.counts.values())
+
+    def snapshot(self) -> dict[str, int]:
+        """A copy of the counts (another thread may be rejecting meanwhile)."""
+        with self._lock:
+            return dict(self.counts)
 
 
 class SmNode(Node):
-    """A project node: declared parameters with descriptions, rejection counter, diagnostics."""
+    """A project node: typed, ranged parameters with descriptions, rejection counter, diagnostics."""
+
+    executor_threads = 1  # > 1: spin a MultiThreadedExecutor (explicit callback groups needed)
 
     def __init__(self, name: str, diagnostics_period: float = 1.0) -> None:
         super().__init__(name)
         self.rejections = Rejections(self)
+        self._param_specs: dict[str, ParamSpec] = {}
+        self._param_handlers: dict[str, Callable[[Any], None]] = {}
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
         self.finished = threading.Event()
         self.exit_code = 0
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, topics.DIAGNOSTICS.qos)
         if diagnostics_period > 0:
             self.create_timer(diagnostics_period, self.publish_diagnostics)
 
-    def param(self, name: str, default: Any, description: str) -> Any:
-        """Declare a parameter with its description and return its value."""
-        return self.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+    def param(self, name: str, default: Any, description: str, *, low: float | None = None,
+              high: float | None = None, choices: Sequence[Any] | None = None,
+              on_change: Callable[[Any], None] | None = None) -> Any:
+        """Declare a typed parameter (the type of ``default``) and return its value.
+
+        ``low``/``high`` (inclusive) become the descriptor's integer or floating-point range,
+        ``choices`` is listed in its constraints; the parameter is read-only unless the node acts
+        on a change (``on_change`` is then called with the new, validated value). An integer given
+        for a float parameter is taken as that float. Raises :class:`ParameterError` (naming
+        node, parameter and value) for a wrong type or an impossible value.
+        """
+        spec = ParamSpec(name, default, low, high, tuple(choices) if choices is not None else None)
+        descriptor = ParameterDescriptor(description=description, read_only=on_change is None)
+        if isinstance(default, float) and (low is not None or high is not None):
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(-sys.float_info.max if low is None else low),
+                to_value=float(sys.float_info.max if high is None else high), step=0.0)]
+        elif isinstance(default, int) and not isinstance(default, bool) and (low is not None or high is not None):
+            descriptor.integer_range = [IntegerRange(from_value=int(-_INT_MAX - 1 if low is None else low),
+                                                     to_value=int(_INT_MAX if high is None else high), step=1)]
+        if spec.bounds_text():
+            descriptor.additional_constraints = spec.bounds_text()
+        given = self._coerce_override(name, default)
+        if given is not None:
+            reason = spec.check(given)
+            if reason:
+                raise ParameterError(self.get_name(), name, given, reason)
+        try:
+            value = self.declare_parameter(name, default, descriptor).value
+        except InvalidParameterTypeException as exc:
+            raise ParameterError(self.get_name(), name, given,
+                                 f"expected a {_type_name(default)} (default {default!r})") from exc
+        except InvalidParameterValueException as exc:
+            raise ParameterError(self.get_name(), name, given, str(exc)) from exc
+        reason = spec.check(value)
+        if reason:  # an impossible default is a bug in the node; say so the same way
+            raise ParameterError(self.get_name(), name, value, reason)
+        self._param_specs[name] = spec
+        if on_change is not None:
+            self._param_handlers[name] = on_change
+        return value
+
+    def _coerce_override(self, name: str, default: Any) -> Any:
+        """The value given for ``name`` (params file or -p), an integer for a float made a float
+        in place so rclpy accepts it; None when nothing was given."""
+        overrides = getattr(self, "_parameter_overrides", None)
+        if not isinstance(overrides, dict) or name not in overrides:
+            return None
+        given = overrides[name].value
+        if isinstance(default, float) and isinstance(given, int) and not isinstance(given, bool):
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given))
+            return float(given)
+        if isinstance(default, list) and isinstance(given, (list, tuple)) and not given:
+            return list(given)
+        return given
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """A later ``ros2 param set``: validate against the declared spec (read-only is rclpy's)."""
+        for p in params:
+            spec = self._param_specs.get(p.name)
+            if spec is not None:
+                reason = spec.check(p.value)
+                if reason:
+                    return SetParametersResult(successful=False, reason=f"{p.name}={p.value!r}: {reason}")
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, params: list[Parameter]) -> None:
+        for p in params:
+            handler = self._param_handlers.get(p.name)
+            if handler is not None:
+                handler(p.value)
 
     def counters(self) -> dict[str, float]:
         """Node-specific counters; subclasses extend."""
         return {}
 
     def publish_diagnostics(self) -> None:
-        values = {"rejected": self.rejections.total, **self.counters()}
-        for topic, n in self.rejections.counts.items():
+        counts = self.rejections.snapshot()
+        values = {"rejected": sum(counts.values()), **self.counters()}
+        for topic, n in counts.items():
             values[f"rejected{topic.replace('/', '.')}"] = n
         self._diag_pub.publish(codecs.encode_metrics(values, self.get_name(), stamp_ns=self.now_ns()))
 
@@ -99,21 +255,39 @@ class SmNode(Node):
         """Release resources before shutdown (threads, files); subclasses extend."""
 
 
-def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, threads: int = 2) -> int:
-    """Init rclpy, spin the node until SIGINT/SIGTERM or ``node.finish()``, shut down cleanly."""
+def make_executor(node: SmNode):
+    """The node's executor: single-threaded unless its class asks for more threads."""
+    threads = int(getattr(node, "executor_threads", 1) or 1)
+    return SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(num_threads=threads)
+
+
+def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, threads: int | None = None) -> int:
+    """Init rclpy, spin the node until SIGINT/SIGTERM or ``node.finish()``, shut down cleanly.
+
+    A :class:`ParameterError` at start is logged (node, parameter, value) and exits with code 2.
+    The executor is shut down before the node is destroyed. ``threads`` is ignored (the node's
+    class says what executor it needs).
+    """
+    ros_env.bind_to_parent()  # before rclpy.init: no DDS thread exists yet
     rclpy.init(args=list(sys.argv if args is None else args))
     node = None
+    executor = None
     code = 0
     try:
         node = node_factory()
-        executor = MultiThreadedExecutor(num_threads=threads)
+        executor = make_executor(node)
         executor.add_node(node)
         while rclpy.ok() and not node.finished.is_set():
             executor.spin_once(timeout_sec=0.1)
         code = node.exit_code
+    except ParameterError as exc:
+        rclpy.logging.get_logger(exc.node).fatal(str(exc))
+        code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         code = node.exit_code if node is not None else 0
     finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
         if node is not None:
             try:
                 node.close()

@@ -13,11 +13,16 @@ Every entry point calls :func:`configure` before ``rclpy.init``; launchers and t
   LOCALHOST a Fast DDS profile restricts every socket to 127.0.0.1 and shared memory.
 * Domains: :func:`claim_domain_id` takes a free ROS_DOMAIN_ID under a lock file, so two runs
   on one machine never see each other.
+* Parent binding: a launcher starts its nodes with ``SM_PARENT_PID`` in their environment and
+  no ``preexec_fn`` (Python runs that between fork and exec, where the launcher's DDS threads
+  can deadlock it); each node calls :func:`bind_to_parent` itself, before ``rclpy.init``.
 """
 from __future__ import annotations
 
 import atexit
+import ctypes
 import fcntl
+import signal
 import os
 import sys
 import tempfile
@@ -75,6 +80,27 @@ def configure(env: dict[str, str] | None = None, domain_id: int | None = None) -
         env["ROS_DOMAIN_ID"] = str(domain_id)
     env["LD_LIBRARY_PATH"] = ros_library_path(env)
     return env  # type: ignore[return-value]
+
+
+PARENT_PID_VAR = "SM_PARENT_PID"
+
+
+def bind_to_parent(env: Mapping[str, str] | None = None) -> None:
+    """SIGTERM this process when the launcher that started it dies (``SM_PARENT_PID``).
+
+    Called by the node itself before ``rclpy.init`` (no DDS thread yet); exits at once when
+    the launcher is already gone. No-op without the variable or off Linux.
+    """
+    env = os.environ if env is None else env
+    value = env.get(PARENT_PID_VAR, "")
+    if not value.isdigit():
+        return
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != int(value):  # the parent died before the prctl: nobody will signal us
+        raise SystemExit(f"launcher (pid {value}) is gone; not starting")
 
 
 def claim_domain_id(lock_dir: str | None = None) -> int:

@@ -1,7 +1,16 @@
-"""Topic names, message types and QoS profiles of the project: the graph's one contract."""
+"""Topic names, message types and QoS profiles of the project: the graph's one contract.
+
+Names are **relative** (``sm/transitions``, no leading slash), as ROS 2 code should name its
+topics: each node resolves them under its own namespace, so ``sm-launch --namespace robot1``
+(``--ros-args -r __ns:=/robot1``) runs a whole stack on ``/robot1/sm/...`` and two stacks share a
+domain without seeing each other. :attr:`Topic.absolute` is the name in the root namespace (what
+a bag recorded without namespace holds); :func:`resolve` gives it under any namespace and
+:func:`find` looks a contract topic up among a bag's (absolute) topic names.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Iterable
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -19,6 +28,14 @@ LATCHED_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+# Latest value: transient local with depth 1, so a late joiner (a restarted evaluator, a viewer,
+# ``ros2 topic echo``) gets the last one at once; volatile subscribers match it too.
+LATEST_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 # Metrics and status: reliable, modest depth.
 STATUS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -30,51 +47,89 @@ STATUS_QOS = QoSProfile(
 
 @dataclass(frozen=True)
 class Topic:
-    name: str
+    name: str  # relative: resolved under the node's namespace
     type: str  # ROS type name, package/msg/Type
-    qos: QoSProfile
+    qos: QoSProfile  # what the publisher offers
     publisher: str
     subscribers: str
     what: str
     ground_truth: bool = False
 
+    @property
+    def absolute(self) -> str:
+        """The name in the root namespace (``/sm/transitions``)."""
+        return resolve(self.name, "/")
 
-WORLD_DESCRIPTION = Topic("/sm/world_description", "std_msgs/msg/String", LATCHED_QOS, "simulator",
+    def subscription_qos(self, depth: int = 100) -> QoSProfile:
+        """The offered QoS with a deeper subscriber queue: a latest-value topic (publisher depth
+        1) still reaches a busy subscriber (evaluator, recorder) without overwriting samples."""
+        q = self.qos
+        return QoSProfile(history=q.history, depth=max(int(q.depth), depth), reliability=q.reliability,
+                          durability=q.durability)
+
+
+def resolve(name: str, namespace: str = "/") -> str:
+    """Absolute name of a (relative or absolute) topic name under ``namespace``."""
+    if name.startswith("/"):
+        return name
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return f"{ns}/{name}"
+
+
+def namespace_of(absolute: str, topic: "Topic | str") -> str | None:
+    """The namespace under which ``absolute`` is ``topic`` (``"/"`` for the root), else None."""
+    rel = topic.name if isinstance(topic, Topic) else topic.lstrip("/")
+    if absolute == "/" + rel:
+        return "/"
+    if absolute.endswith("/" + rel) and absolute.startswith("/"):
+        return absolute[: -len(rel) - 1]
+    return None
+
+
+def find(names: Iterable[str], topic: "Topic | str", namespace: str | None = None) -> list[str]:
+    """Those of ``names`` (absolute, e.g. a bag's topics) that are ``topic`` under some namespace
+    (under ``namespace`` only, when given), sorted."""
+    want = None if namespace is None else ("/" + namespace.strip("/") if namespace.strip("/") else "/")
+    return sorted(n for n in names if (ns := namespace_of(n, topic)) is not None and (want is None or ns == want))
+
+
+WORLD_DESCRIPTION = Topic("sm/world_description", "std_msgs/msg/String", LATCHED_QOS, "simulator",
                           "explorer, learner, recorder", "JSON: joint names, motor ranges, sensation kind and size")
-PROBE_MOTOR = Topic("/sm/probe/motor", "std_msgs/msg/Float32MultiArray", LATCHED_QOS, "simulator",
+PROBE_MOTOR = Topic("sm/probe/motor", "std_msgs/msg/Float32MultiArray", LATCHED_QOS, "simulator",
                     "learner, recorder", "probe motor grid, N x n_m (probe, motor)")
-PROBE_POSITION = Topic("/sm/probe/position", "std_msgs/msg/Float32MultiArray", LATCHED_QOS, "simulator",
+PROBE_POSITION = Topic("sm/probe/position", "std_msgs/msg/Float32MultiArray", LATCHED_QOS, "simulator",
                        "evaluator, recorder", "ground-truth sensor positions of the probe grid, N x 2 (probe, position)",
                        ground_truth=True)
-MOTOR_COMMAND = Topic("/sm/motor_command", "sensor_msgs/msg/JointState", STREAM_QOS, "explorer",
+MOTOR_COMMAND = Topic("sm/motor_command", "sensor_msgs/msg/JointState", STREAM_QOS, "explorer",
                       "simulator", "one motor command (joint positions)")
-MOTOR_COMMAND_BATCH = Topic("/sm/motor_command_batch", "std_msgs/msg/Float32MultiArray", STREAM_QOS, "explorer",
+MOTOR_COMMAND_BATCH = Topic("sm/motor_command_batch", "std_msgs/msg/Float32MultiArray", STREAM_QOS, "explorer",
                             "simulator", "K motor commands in one message, K x n_m (command, motor)")
-JOINT_STATES = Topic("/sm/joint_states", "sensor_msgs/msg/JointState", STREAM_QOS, "simulator",
+JOINT_STATES = Topic("sm/joint_states", "sensor_msgs/msg/JointState", STREAM_QOS, "simulator",
                      "recorder", "the applied motor state, stamped like its sensation")
-SENSATION = Topic("/sm/sensation", "(world-dependent)", STREAM_QOS, "simulator", "recorder",
+SENSATION = Topic("sm/sensation", "(world-dependent)", STREAM_QOS, "simulator", "recorder",
                   "LaserScan (arm), Image 1 x 16 32FC3 (arm_rgb), Float32MultiArray (discrete)")
-TRANSITIONS = Topic("/sm/transitions", "std_msgs/msg/Float32MultiArray", STREAM_QOS, "simulator",
+TRANSITIONS = Topic("sm/transitions", "std_msgs/msg/Float32MultiArray", STREAM_QOS, "simulator",
                     "learner, recorder", "batch of paired transitions (transition; m_t, s_t, m_t1, s_t1)")
-TRANSLATION = Topic("/sm/ground_truth/translation", "std_msgs/msg/Float32MultiArray", STREAM_QOS, "simulator",
+TRANSLATION = Topic("sm/ground_truth/translation", "std_msgs/msg/Float32MultiArray", STREAM_QOS, "simulator",
                     "recorder", "environment translation of each transition row (transition; translation_t, translation_t1)",
                     ground_truth=True)
-ENCODING = Topic("/sm/encoding", "std_msgs/msg/Float32MultiArray", STREAM_QOS, "learner", "evaluator, recorder",
+ENCODING = Topic("sm/encoding", "std_msgs/msg/Float32MultiArray", LATEST_QOS, "learner", "evaluator, recorder",
                  "encoding h of the probe motor grid, N x dim_H (probe, encoding)")
-LEARNER_STATUS = Topic("/sm/learner/status", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "learner",
+LEARNER_STATUS = Topic("sm/learner/status", "diagnostic_msgs/msg/DiagnosticArray", LATEST_QOS, "learner",
                        "evaluator, launcher, recorder", "step, loss, learning rate, buffer size, counters")
-SIMULATOR_STATUS = Topic("/sm/simulator/status", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "simulator",
+SIMULATOR_STATUS = Topic("sm/simulator/status", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "simulator",
                          "explorer (flow control), recorder", "messages and commands processed, valid/discarded pairs")
-METRICS = Topic("/sm/metrics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "evaluator",
+METRICS = Topic("sm/metrics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "evaluator",
                 "launcher, recorder", "step, loss, Q_p, Q_h")
-DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "every node",
+DIAGNOSTICS = Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "every node",
                     "launcher, recorder", "per-node counters: received, rejected, published, discarded")
 
 ALL_TOPICS: tuple[Topic, ...] = (
     WORLD_DESCRIPTION, PROBE_MOTOR, PROBE_POSITION, MOTOR_COMMAND, MOTOR_COMMAND_BATCH, JOINT_STATES,
     SENSATION, TRANSITIONS, TRANSLATION, ENCODING, LEARNER_STATUS, SIMULATOR_STATUS, METRICS, DIAGNOSTICS,
 )
-GROUND_TRUTH_TOPICS = frozenset(t.name for t in ALL_TOPICS if t.ground_truth)
+# absolute names in the root namespace (compare with graph queries and bags of an un-namespaced run)
+GROUND_TRUTH_TOPICS = frozenset(t.absolute for t in ALL_TOPICS if t.ground_truth)
 
 SENSATION_TYPES = {
     "distance": "sensor_msgs/msg/LaserScan",
@@ -97,5 +152,5 @@ def markdown_table() -> str:
     for t in ALL_TOPICS:
         durability = "transient local" if t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile"
         qos = f"reliable, {durability}, depth {t.qos.depth}"
-        rows.append(f"| `{t.name}` | `{t.type}` | {qos} | {t.publisher} | {t.subscribers} | {t.what} |")
+        rows.append(f"| `{t.absolute}` | `{t.type}` | {qos} | {t.publisher} | {t.subscribers} | {t.what} |")
     return "\n".join(rows)

@@ -82,9 +82,9 @@ def test_nodes_reject_garbage_and_keep_serving(tmp_path, ros_node):
         assert ready, "graph did not come up"
         # The naive agent subscribes to no ground truth.
         subs = dict(ros_node.get_subscriber_names_and_types_by_node("sm_learner", "/"))
-        assert topics.TRANSITIONS.name in subs and topics.PROBE_MOTOR.name in subs
+        assert topics.TRANSITIONS.absolute in subs and topics.PROBE_MOTOR.absolute in subs
         assert not set(subs) & topics.GROUND_TRUTH_TOPICS, subs
-        assert not set(subs) & {topics.PROBE_POSITION.name, topics.TRANSLATION.name, topics.METRICS.name}
+        assert not set(subs) & {topics.PROBE_POSITION.absolute, topics.TRANSLATION.absolute, topics.METRICS.absolute}
 
         pub = start(["tests/procs/garbage_pub.py", "300"], tmp_path / "garbage.log")
         procs.append(pub)
@@ -147,10 +147,10 @@ def test_ctrl_c_leaves_indexed_bag_and_summary(tmp_path, signame):
     info = bag_summary(run_dir / "run.mcap")
     assert info["indexed"] and not info["damaged"], info
     counts = info["message_counts"]
-    assert counts[topics.WORLD_DESCRIPTION.name] == 1 and counts[topics.TRANSITIONS.name] > 0
+    assert counts[topics.WORLD_DESCRIPTION.absolute] == 1 and counts[topics.TRANSITIONS.absolute] > 0
     reader = BagReader(run_dir / "run.mcap")
-    n = sum(1 for _ in reader.messages(topics=[topics.TRANSITIONS.name]))
-    assert n == counts[topics.TRANSITIONS.name] and not reader.damaged
+    n = sum(1 for _ in reader.messages(topics=[topics.TRANSITIONS.absolute]))
+    assert n == counts[topics.TRANSITIONS.absolute] and not reader.damaged
     pids = json.loads((run_dir / "pids.json").read_text())
     assert not any(alive(pid) for pid in pids.values())
 

@@ -54,25 +54,25 @@ def test_bag_holds_every_topic_with_expected_counts(runs):
     info = bag_summary(run_dir / "run.mcap")
     assert info["indexed"] and not info["damaged"]
     counts = info["message_counts"]
-    missing = {t.name for t in topics.ALL_TOPICS} - set(counts)
+    missing = {t.absolute for t in topics.ALL_TOPICS} - set(counts)
     assert not missing, missing
-    assert counts[topics.WORLD_DESCRIPTION.name] == counts[topics.PROBE_MOTOR.name] == 1
-    assert counts[topics.PROBE_POSITION.name] == 1
+    assert counts[topics.WORLD_DESCRIPTION.absolute] == counts[topics.PROBE_MOTOR.absolute] == 1
+    assert counts[topics.PROBE_POSITION.absolute] == 1
     commands = s["transitions"]["commands"]
     assert commands == 2 * TRANSITIONS  # the discrete world discards nothing
-    assert counts[topics.MOTOR_COMMAND_BATCH.name] == commands // 100
+    assert counts[topics.MOTOR_COMMAND_BATCH.absolute] == commands // 100
     # one live echo per command message
-    assert counts[topics.JOINT_STATES.name] == counts[topics.SENSATION.name] == commands // 100
-    assert counts[topics.TRANSLATION.name] == counts[topics.TRANSITIONS.name]
+    assert counts[topics.JOINT_STATES.absolute] == counts[topics.SENSATION.absolute] == commands // 100
+    assert counts[topics.TRANSLATION.absolute] == counts[topics.TRANSITIONS.absolute]
     # one encoding and one evaluation per report: step 0, every EVAL_EVERY steps, and the final one
     reports = STEPS // EVAL_EVERY + 1
-    assert counts[topics.ENCODING.name] >= reports and counts[topics.METRICS.name] == counts[topics.ENCODING.name]
-    assert counts[topics.LEARNER_STATUS.name] >= counts[topics.ENCODING.name]
+    assert counts[topics.ENCODING.absolute] >= reports and counts[topics.METRICS.absolute] == counts[topics.ENCODING.absolute]
+    assert counts[topics.LEARNER_STATUS.absolute] >= counts[topics.ENCODING.absolute]
     # every transition row is in the bag, exactly once, with its ground-truth translation row
     rows = translation_rows = 0
     reader = BagReader(run_dir / "run.mcap")
-    for msg in reader.messages(topics=[topics.TRANSITIONS.name, topics.TRANSLATION.name]):
-        if msg.topic == topics.TRANSITIONS.name:
+    for msg in reader.messages(topics=[topics.TRANSITIONS.absolute, topics.TRANSLATION.absolute]):
+        if msg.topic == topics.TRANSITIONS.absolute:
             rows += len(codecs.decode_transitions(msg.message, 3, 4))
         else:
             translation_rows += len(codecs.decode_translations(msg.message)[0])
@@ -138,14 +138,14 @@ def test_arm_worlds_run_through_the_graph(tmp_path, world, sensation_type, size)
     assert t["commands"] == 2 * t["attempted"] and t["received_by_learner"] == 3000
     assert s["final"]["step"] == 200 and 0 < s["final"]["Q_p"] < 1
     info = bag_summary(tmp_path / "run.mcap")
-    assert info["types"][topics.SENSATION.name] == sensation_type
+    assert info["types"][topics.SENSATION.absolute] == sensation_type
     reader = BagReader(tmp_path / "run.mcap")
-    sensations = [codecs.decode_sensation(m.message) for m in reader.messages(topics=[topics.SENSATION.name])]
+    sensations = [codecs.decode_sensation(m.message) for m in reader.messages(topics=[topics.SENSATION.absolute])]
     assert sensations and all(v.shape == (size,) for v in sensations)
     rows = sum(len(codecs.decode_transitions(m.message, 3, size))
-               for m in reader.messages(topics=[topics.TRANSITIONS.name]))
+               for m in reader.messages(topics=[topics.TRANSITIONS.absolute]))
     assert rows == 3000  # discarded pairs never reach the data
-    h = [codecs.decode_matrix(m.message, "probe", "encoding") for m in reader.messages(topics=[topics.ENCODING.name])]
+    h = [codecs.decode_matrix(m.message, "probe", "encoding") for m in reader.messages(topics=[topics.ENCODING.absolute])]
     assert h[-1].shape == (512, 25 if world == "arm_rgb" else 3)
 
 

@@ -23,7 +23,8 @@ from sm_learner.metrics import dissimilarities
 class EvaluatorNode(SmNode):
     def __init__(self) -> None:
         super().__init__("sm_evaluator")
-        self.log_every = int(self.param("log_every", 1, "log one summary line every N evaluations"))
+        self.log_every = int(self.param("log_every", 1, "log one summary line every N evaluations", low=1,
+                                        on_change=lambda v: setattr(self, "log_every", int(v))))
         self.positions: np.ndarray | None = None
         self.status: dict[str, float] = {}
         self.evaluations = 0
@@ -33,9 +34,11 @@ class EvaluatorNode(SmNode):
         self.create_subscription(Float32MultiArray, topics.PROBE_POSITION.name,
                                  self.guarded(topics.PROBE_POSITION.name, self.on_positions), topics.LATCHED_QOS)
         self.create_subscription(DiagnosticArray, topics.LEARNER_STATUS.name,
-                                 self.guarded(topics.LEARNER_STATUS.name, self.on_status), topics.LEARNER_STATUS.qos)
+                                 self.guarded(topics.LEARNER_STATUS.name, self.on_status),
+                                 topics.LEARNER_STATUS.subscription_qos())
         self.create_subscription(Float32MultiArray, topics.ENCODING.name,
-                                 self.guarded(topics.ENCODING.name, self.on_encoding), topics.ENCODING.qos)
+                                 self.guarded(topics.ENCODING.name, self.on_encoding),
+                                 topics.ENCODING.subscription_qos())
 
     def on_positions(self, msg: Float32MultiArray) -> None:
         self.positions = codecs.decode_matrix(msg, "probe", "position").astype(np.float64)

@@ -23,7 +23,7 @@ from std_msgs.msg import Float32MultiArray, String
 
 from sm_msgs_py import codecs, topics
 from sm_msgs_py.errors import ContractError
-from sm_msgs_py.node import SmNode, run
+from sm_msgs_py.node import ParameterError, SmNode, run
 
 from sm_learner.data import ReplayBuffer
 from sm_learner.trainer import TrainConfig, Trainer
@@ -35,33 +35,34 @@ class LearnerNode(SmNode):
     def __init__(self) -> None:
         super().__init__("sm_learner")
         p = self.param
-        self.steps = int(p("steps", 10000, "training steps in all (the paper: 2e6)"))
-        decay = int(p("lr_decay_steps", 0, "steps of the linear learning-rate decay (0: the whole run; the paper: 1e6 of 2e6)"))
+        self.steps = int(p("steps", 10000, "training steps in all (the paper: 2e6)", low=1))
+        decay = int(p("lr_decay_steps", 0, "steps of the linear learning-rate decay (0: the whole run; the paper: "
+                      "1e6 of 2e6)", low=0))
         self.config = TrainConfig(
-            batch_size=int(p("batch_size", 100, "transitions per mini-batch")),
-            lr_start=float(p("lr_start", 1e-3, "initial learning rate")),
-            lr_end=float(p("lr_end", 1e-5, "final learning rate")),
+            batch_size=int(p("batch_size", 100, "transitions per mini-batch", low=1, high=1_000_000)),
+            lr_start=float(p("lr_start", 1e-3, "initial learning rate", low=0.0, high=10.0)),
+            lr_end=float(p("lr_end", 1e-5, "final learning rate", low=0.0, high=10.0)),
             lr_decay_steps=decay or max(1, self.steps),
             max_steps=self.steps,
-            stop_loss=float(p("stop_loss", 1e-8, "stop when a mini-batch loss falls below this")),
-            dim_h=int(p("dim_h", 3, "size of the motor encoding h")),
-            activation=str(p("activation", "selu", "selu | relu")),
-            seed=int(p("seed", 0, "seed of the initial weights and of the mini-batch draws")),
+            stop_loss=float(p("stop_loss", 1e-8, "stop when a mini-batch loss falls below this", low=0.0)),
+            dim_h=int(p("dim_h", 3, "size of the motor encoding h", low=1, high=4096)),
+            activation=str(p("activation", "selu", "selu | relu", choices=("selu", "relu"))),
+            seed=int(p("seed", 0, "seed of the initial weights and of the mini-batch draws", low=0)),
         )
-        self.capacity = int(p("buffer_capacity", 1_000_000, "replay buffer size (oldest transitions dropped)"))
-        self.warmup = int(p("warmup", 2000, "transitions received before the normalisation is fixed and training starts"))
-        self.eval_every = int(p("eval_every", 250, "steps between two published encodings"))
+        self.capacity = int(p("buffer_capacity", 1_000_000, "replay buffer size (oldest transitions dropped)", low=1))
+        self.warmup = int(p("warmup", 2000, "transitions received before the normalisation is fixed and training "
+                            "starts", low=1))
+        self.eval_every = int(p("eval_every", 250, "steps between two published encodings", low=1))
         self.checkpoint = str(p("checkpoint", "", "checkpoint file ('' = none)"))
         self.resume = bool(p("resume", False, "resume from the checkpoint file if it exists"))
         self.device = str(p("device", "", "torch device ('' = CUDA when present, else CPU)")) or None
         self.exit_when_done = bool(p("exit_when_done", False, "exit after the last step"))
         self.explicit_decay = decay > 0
-        for name, value in (("steps", self.steps), ("batch_size", self.config.batch_size),
-                            ("warmup", self.warmup), ("eval_every", self.eval_every),
-                            ("buffer_capacity", self.capacity)):
-            if value < 1:
-                raise ValueError(f"parameter {name}={value}: must be a positive integer")
-        threads = int(p("torch_threads", 1, "torch CPU threads (1 avoids contention with the other nodes)"))
+        threads = int(p("torch_threads", 1, "torch CPU threads (1 avoids contention with the other nodes; "
+                        "0 = torch's default)", low=0, high=1024))
+        if self.warmup > self.capacity:
+            raise ParameterError(self.get_name(), "warmup", self.warmup,
+                                 f"must be <= buffer_capacity ({self.capacity}): training would never start")
         if threads > 0:
             torch.set_num_threads(threads)
 
@@ -77,6 +78,10 @@ class LearnerNode(SmNode):
         self._rate = 0.0
         self._reported_step = -1
         self._stop = threading.Event()
+        # The executor's thread (callbacks, diagnostics timer) and the training thread share the
+        # probe grid and the received count: both under this lock. The queue is a deque (atomic
+        # append/popleft); the rejection counters have their own lock.
+        self._lock = threading.Lock()
 
         self.pub_status = self.create_publisher(DiagnosticArray, topics.LEARNER_STATUS.name, topics.LEARNER_STATUS.qos)
         self.pub_encoding = self.create_publisher(Float32MultiArray, topics.ENCODING.name, topics.ENCODING.qos)
@@ -96,14 +101,17 @@ class LearnerNode(SmNode):
             self.motor_dim, self.sensation_dim = len(desc.joint_names), desc.sensation_size
 
     def on_probe(self, msg: Float32MultiArray) -> None:
-        self.probe = codecs.decode_matrix(msg, "probe", "motor", self.motor_dim)
+        probe = codecs.decode_matrix(msg, "probe", "motor", self.motor_dim)
+        with self._lock:
+            self.probe = probe
 
     def on_transitions(self, msg: Float32MultiArray) -> None:
         batch = codecs.decode_transitions(msg, self.motor_dim, self.sensation_dim)
         if self.motor_dim is None:  # no world description (e.g. a real arm): the first batch fixes the sizes
             self.motor_dim, self.sensation_dim = batch.m_t.shape[1], batch.s_t.shape[1]
         self.queue.append(batch)
-        self.received += len(batch)
+        with self._lock:
+            self.received += len(batch)
 
     # ------------------------------------------------------------------ training thread
     def _drain(self) -> None:
@@ -169,16 +177,20 @@ class LearnerNode(SmNode):
         tr = self.trainer
         step = tr.step_count
         self._reported_step = step
+        with self._lock:
+            received = self.received
+            probe = self.probe
+            if probe is not None and probe.shape[1] != tr.motor_dim:  # arrived before the sizes were known
+                self.probe = None
         self.pub_status.publish(codecs.encode_metrics(
             {"step": step, "loss": self.last_loss, "lr": float(np.asarray(tr.lr()).reshape(-1)[0]),
-             "buffer": len(self.buffer) if self.buffer is not None else 0, "received": self.received,
+             "buffer": len(self.buffer) if self.buffer is not None else 0, "received": received,
              "rejected": self.rejections.total, "steps_per_s": self._rate, "done": int(self.done)},
             self.get_name(), stamp_ns=self.now_ns()))
-        probe = self.probe
-        if probe is not None and probe.shape[1] != tr.motor_dim:  # arrived before the sizes were known
+        if probe is not None and probe.shape[1] != tr.motor_dim:
             self.rejections.reject(topics.PROBE_MOTOR.name, ContractError(
                 "layout.dim[motor].size", probe.shape[1], f"the motor has {tr.motor_dim} components"))
-            self.probe = probe = None
+            probe = None
         if encoding and probe is not None:
             self.pub_encoding.publish(codecs.encode_matrix(tr.encode(probe), "probe", "encoding"))
         if self.checkpoint and step > 0:
@@ -186,7 +198,9 @@ class LearnerNode(SmNode):
 
     def counters(self) -> dict[str, float]:
         step = self.trainer.step_count if self.trainer is not None else 0
-        return {"received": self.received, "buffer": len(self.buffer) if self.buffer is not None else 0,
+        with self._lock:
+            received = self.received
+        return {"received": received, "buffer": len(self.buffer) if self.buffer is not None else 0,
                 "step": step, "queued": len(self.queue)}
 
     def close(self) -> None:

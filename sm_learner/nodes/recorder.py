@@ -48,6 +48,7 @@ def default_topics() -> list[str]:
 
 
 def _contract() -> dict[str, topics.Topic]:
+    """Contract topics by their relative name."""
     return {t.name: t for t in topics.ALL_TOPICS}
 
 
@@ -64,25 +65,33 @@ def adapt_qos(offers: list[QoSProfile], depth: int = 1000) -> QoSProfile:
 class Recorder(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
+        ro = dict(read_only=True)  # read once at start: a change later would mean nothing
         self.declare_parameter("output", default_output(), ParameterDescriptor(
-            description="path of the .mcap file to write (folders are created); default bags/<timestamp>/run.mcap"))
+            description="path of the .mcap file to write (folders are created); default bags/<timestamp>/run.mcap",
+            **ro))
         self.declare_parameter("topics", default_topics(), ParameterDescriptor(
-            description="topic names to record; contract topics of a fixed type are subscribed at once, the "
-                        "others (e.g. /sm/sensation) when they appear on the graph with their type"))
+            description="topic names to record (relative names resolve under this node's namespace); contract "
+                        "topics of a fixed type are subscribed at once, the others (e.g. sm/sensation) when they "
+                        "appear on the graph with their type", **ro))
         self.output = str(self.get_parameter("output").value)
-        self.wanted = [str(t) for t in self.get_parameter("topics").value]
+        if not self.output.strip():
+            raise ValueError(f"{NODE_NAME}: parameter output={self.output!r}: must name a bag path")
+        # each wanted name as it is on the graph (namespace and remaps applied) -> the name asked for
+        self.wanted = {self.resolve_topic_name(str(t)): str(t) for t in self.get_parameter("topics").value}
+        if not self.wanted:
+            raise ValueError(f"{NODE_NAME}: parameter topics=[]: nothing to record")
         self.writer = bag.BagWriter(self.output)
         self.get_logger().info(f"recording {len(self.wanted)} topic(s) to {os.path.abspath(self.output)}")
         self._subs: dict[str, Any] = {}
         self._lock = threading.Lock()
         self._pending: set[str] = set()
         contract = _contract()
-        for name in self.wanted:
-            t = contract.get(name)
+        for resolved, asked in self.wanted.items():
+            t = contract.get(asked.lstrip("/")) if not asked.startswith("/") else None
             if t is not None and t.type.count("/") == 2:
-                self._subscribe(name, t.type, t.qos)
+                self._subscribe(resolved, t.type, t.subscription_qos(1000), offered=t.qos)
             else:
-                self._pending.add(name)
+                self._pending.add(resolved)
         self._diag_pub = self.create_publisher(codecs.DiagnosticArray, topics.DIAGNOSTICS.name, topics.DIAGNOSTICS.qos)
         self._discovery_timer = self.create_timer(DISCOVERY_PERIOD_S, self._discover)
         self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_counters)
@@ -96,14 +105,14 @@ class Recorder(Node):
         except Exception:  # noqa: BLE001 - graph query failures only cost the QoS metadata
             return []
 
-    def _subscribe(self, name: str, type_name: str, qos: QoSProfile) -> None:
+    def _subscribe(self, name: str, type_name: str, qos: QoSProfile, offered: Optional[QoSProfile] = None) -> None:
         try:
             cls = bag.message_class(type_name)
         except (ImportError, AttributeError, ValueError) as exc:
             self.get_logger().error(f"{name}: cannot record type {type_name}: {exc}")
             return
         offers = self._offers(name)
-        self.writer.add_topic(name, type_name, offers or [qos])
+        self.writer.add_topic(name, type_name, offers or [offered or qos])
 
         def callback(data: bytes, info: Any) -> None:  # two arguments: rclpy passes the message info
             recv = time.time_ns()
@@ -157,6 +166,7 @@ def main(args: Optional[list[str]] = None) -> int:
     def on_signal(signum: int, _frame: Any) -> None:
         stop.set()  # the spin loop ends within one spin period and closes the bag
 
+    ros_env.bind_to_parent()  # before rclpy.init: no DDS thread exists yet
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None

@@ -154,23 +154,31 @@ def load_bags(bag_paths: Iterable) -> BagContents:
     for path in files:
         reader = BagReader(path)
         bag_topics = reader.topics()
-        if topics.TRANSITIONS.name not in bag_topics:
-            raise ReplayError(f"{path}: bag has no {topics.TRANSITIONS.name} topic "
-                              f"(topics: {sorted(bag_topics) or 'none readable'})")
+        found = topics.find(bag_topics, topics.TRANSITIONS)
+        if not found:
+            raise ReplayError(f"{path}: bag has no {topics.TRANSITIONS.absolute} topic (under any namespace; "
+                              f"topics: {sorted(bag_topics) or 'none readable'})")
+        if len(found) > 1:
+            raise ReplayError(f"{path}: bag holds the transitions of several namespaces {found}; "
+                              "record (or replay) one stack per bag")
+        namespace = topics.namespace_of(found[0], topics.TRANSITIONS)
+        # the bag's (absolute) names of the topics replay reads -> their relative contract name
+        in_bag = {topics.resolve(name, namespace): name for name in READ_TOPICS}
         report = {"path": str(path), "transitions_messages": 0, "transitions": 0, "skipped": 0,
                   "world_description": None, "probe": False, "damaged": False, "error": "", "lost": 0}
         reports.append(report)
         counters = {t: 0 for t in READ_TOPICS}
-        for m in reader.messages(READ_TOPICS, decode=False):
-            index = counters[m.topic]
-            counters[m.topic] += 1
-            if m.topic == topics.TRANSITIONS.name:
+        for m in reader.messages(in_bag, decode=False):
+            name = in_bag[m.topic]
+            index = counters[name]
+            counters[name] += 1
+            if name == topics.TRANSITIONS.name:
                 raw_transitions.append((report, index, m.log_time_ns, m.message, m.type_name))
                 continue
-            spec = {t.name: t for t in (topics.WORLD_DESCRIPTION, topics.PROBE_MOTOR, topics.PROBE_POSITION)}[m.topic]
+            spec = {t.name: t for t in (topics.WORLD_DESCRIPTION, topics.PROBE_MOTOR, topics.PROBE_POSITION)}[name]
             try:
                 msg = _deserialize(m.message, m.type_name, spec)
-                if m.topic == topics.WORLD_DESCRIPTION.name:
+                if name == topics.WORLD_DESCRIPTION.name:
                     desc = codecs.decode_world_description(msg)
                     report["world_description"] = desc.to_dict()
                     if world is None:
@@ -184,7 +192,7 @@ def load_bags(bag_paths: Iterable) -> BagContents:
                         _warn(f"{path}: world description differs from {world_from}'s "
                               f"({desc.world} seed {desc.seed} vs {world.world} seed {world.seed}); "
                               "training on the union of their transitions")
-                elif m.topic == topics.PROBE_MOTOR.name:
+                elif name == topics.PROBE_MOTOR.name:
                     probe_m_msgs.append((path, index, m.log_time_ns, msg))
                 else:
                     probe_p_msgs.append((path, index, m.log_time_ns, msg))
@@ -205,14 +213,14 @@ def load_bags(bag_paths: Iterable) -> BagContents:
         try:
             batch = codecs.decode_transitions(_deserialize(raw, type_name, topics.TRANSITIONS), motor_dim, sensation_dim)
         except ContractError as exc:
-            skip(report["path"], topics.TRANSITIONS.name, index, log_time, exc, report)
+            skip(report["path"], topics.TRANSITIONS.absolute, index, log_time, exc, report)
             continue
         if motor_dim is None:
             motor_dim, sensation_dim = batch.m_t.shape[1], batch.s_t.shape[1]
         blocks.append(batch)
         report["transitions"] += len(batch)
     if not blocks:
-        raise ReplayError(f"no usable {topics.TRANSITIONS.name} message in {', '.join(map(str, files))} "
+        raise ReplayError(f"no usable {topics.TRANSITIONS.absolute} message in {', '.join(map(str, files))} "
                           f"({len(raw_transitions)} read, {len(skipped)} skipped)")
     data = TransitionData(*(np.concatenate([getattr(b, k) for b in blocks]) for k in ("m_t", "s_t", "m_t1", "s_t1")))
 
@@ -220,7 +228,7 @@ def load_bags(bag_paths: Iterable) -> BagContents:
     for items, label, cols in ((probe_m_msgs, "motor", motor_dim), (probe_p_msgs, "position", None)):
         got = None
         for path, index, log_time, msg in items:
-            topic = topics.PROBE_MOTOR.name if label == "motor" else topics.PROBE_POSITION.name
+            topic = topics.PROBE_MOTOR.absolute if label == "motor" else topics.PROBE_POSITION.absolute
             try:
                 arr = codecs.decode_matrix(msg, "probe", label, cols)
             except ContractError as exc:
@@ -236,11 +244,11 @@ def load_bags(bag_paths: Iterable) -> BagContents:
         else:
             probe_p = got
     if (probe_m is None) != (probe_p is None):
-        missing = topics.PROBE_POSITION.name if probe_p is None else topics.PROBE_MOTOR.name
+        missing = topics.PROBE_POSITION.absolute if probe_p is None else topics.PROBE_MOTOR.absolute
         _warn(f"no usable {missing} in the bags: Q_p / Q_h are not evaluated")
         probe_m = probe_p = None
     elif probe_m is not None and probe_m.shape[0] != probe_p.shape[0]:
-        _warn(f"{topics.PROBE_MOTOR.name} has {probe_m.shape[0]} rows but {topics.PROBE_POSITION.name} has "
+        _warn(f"{topics.PROBE_MOTOR.absolute} has {probe_m.shape[0]} rows but {topics.PROBE_POSITION.absolute} has "
               f"{probe_p.shape[0]}: Q_p / Q_h are not evaluated")
         probe_m = probe_p = None
     return BagContents(data, world, probe_m, probe_p, sizes_from, skipped, reports)

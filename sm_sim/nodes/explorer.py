@@ -48,13 +48,17 @@ class MotorSampler:
 class ExplorerNode(SmNode):
     def __init__(self) -> None:
         super().__init__("sm_explorer")
-        self.seed = int(self.param("seed", 1, "seed of the motor command draws"))
-        self.rate = float(self.param("rate", 0.0, "motor commands per second; 0 = as fast as the graph takes them"))
+        self.seed = int(self.param("seed", 1, "seed of the motor command draws", low=0))
+        self.rate = float(self.param("rate", 0.0, "motor commands per second; 0 = as fast as the graph takes them",
+                                     low=0.0, high=1e9, on_change=self._set_rate))
         per = int(self.param("commands_per_message", 100,
-                             "commands per message: 1 = one JointState each, K>1 = batches of K (even)"))
+                             "commands per message: 1 = one JointState each, K>1 = batches of K (even)",
+                             low=1, high=100_000))
         self.per_message = per if per <= 1 else per + per % 2
-        self.window = int(self.param("window", 20, "most command messages in flight (sent, not yet processed)"))
-        self.target = int(self.param("transitions", 0, "stop after this many valid transitions (0: never stop)"))
+        self.window = int(self.param("window", 20, "most command messages in flight (sent, not yet processed)",
+                                     low=1, high=10_000, on_change=self._set_window))
+        self.target = int(self.param("transitions", 0, "stop after this many valid transitions (0: never stop)",
+                                     low=0))
         self.exit_when_done = bool(self.param("exit_when_done", True, "exit once the target is reached"))
         self.desc: codecs.WorldDescription | None = None
         self.sampler: MotorSampler | None = None
@@ -77,6 +81,12 @@ class ExplorerNode(SmNode):
                                  self.guarded(topics.SIMULATOR_STATUS.name, self.on_sim_status),
                                  topics.SIMULATOR_STATUS.qos)
         self.create_timer(0.004, self.tick)
+
+    def _set_rate(self, value: float) -> None:  # ros2 param set /sm_explorer rate 50
+        self.rate = float(value)
+
+    def _set_window(self, value: int) -> None:
+        self.window = int(value)
 
     def on_world(self, msg: String) -> None:
         desc = codecs.decode_world_description(msg)

@@ -1,16 +1,18 @@
 """sm-launch: start the sensorimotor graph as separate OS processes, watch it, stop it cleanly.
 
 The run is described by a YAML config (the embedded default, ``--config FILE``, then
-command-line overrides). Each node runs as ``python -m <module> --ros-args -p ...`` in its
-own process and session, in a private ROS domain with localhost discovery unless told
-otherwise. The launcher itself is an observer (an rclpy node of its own): it shows
+command-line overrides). Each node's parameters (derived from the run's flags < the config's
+``parameters`` < the user's ``--params-file`` < ``-p``) are written to
+``<run>/params/<node>.yaml`` and each node runs as ``python -m <module> --ros-args
+--params-file <that file> [-r __ns:=/NS] [-r FROM:=TO ...]`` in its own process and session, in a
+private ROS domain (or the exported ``ROS_DOMAIN_ID``) with localhost discovery unless told
+otherwise; ``<run>/params/commands.sh`` restarts a node from these files. The launcher itself is an observer (an rclpy node of its own): it shows
 progress, detects a failed node (naming it) and stops the rest, and at the end writes
 ``summary.json``, ``metrics.csv`` and PNG plots in the run directory beside the bag.
 """
 from __future__ import annotations
 
 import argparse
-import ctypes
 import json
 import math
 import os
@@ -34,6 +36,8 @@ NODE_MODULES = {
     "explorer": "sm_sim.nodes.explorer",
 }
 START_ORDER = ("recorder", "simulator", "learner", "evaluator", "explorer")
+NODE_NAMES = {"recorder": "sm_recorder", "simulator": "sm_simulator", "learner": "sm_learner",
+              "evaluator": "sm_evaluator", "explorer": "sm_explorer"}
 DEFAULT_CONFIG = Path(__file__).with_name("launch_default.yaml")
 REPO_BAGS = Path.cwd() / "bags"
 
@@ -74,7 +78,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--discovery", choices=ros_env.DISCOVERY_RANGES,
                     help="DDS discovery range (default LOCALHOST; SUBNET to span machines)")
     ap.add_argument("-p", "--param", action="append", default=[], metavar="NODE.NAME=VALUE",
-                    help="extra node parameter, e.g. -p learner.dim_h=25 (repeatable)")
+                    help="extra node parameter, e.g. -p learner.dim_h=25, -p learner.checkpoint='' (YAML value; "
+                         "repeatable)")
+    ap.add_argument("--params-file", action="append", default=[], metavar="FILE",
+                    help="ROS 2 parameters YAML (keys: node names such as sm_learner, /**/sm_learner or /**; "
+                         "values under ros__parameters); merged into the nodes' parameters, -p wins (repeatable)")
+    ap.add_argument("-r", "--remap", action="append", default=[], metavar="NODE:FROM:=TO",
+                    help="remap a name of one node, e.g. -r evaluator:sm/metrics:=sm/metrics_eval (repeatable)")
+    ap.add_argument("--namespace", default="", metavar="NS",
+                    help="run every node (and the launcher's observer) under this ROS namespace, e.g. robot1")
     ap.add_argument("--timeout", type=float, default=0.0, help="stop after this many seconds (0: none)")
     ap.add_argument("--ready-timeout", type=float, default=120.0,
                     help="seconds to wait for the nodes' subscriptions before the explorer starts")
@@ -96,16 +108,92 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
         unknown = [n for n in names if n not in NODE_MODULES]
         if unknown:
             raise SystemExit(f"{flag}: unknown node(s) {unknown}; known: {', '.join(START_ORDER)}")
+    config["namespace"] = normalize_namespace(args.namespace or str(config.get("namespace") or ""))
+    for path in args.params_file:
+        merge_params_file(config["parameters"], path, config["namespace"])
     for item in args.param:
-        target, _, value = item.partition("=")
-        node, _, name = target.partition(".")
-        if not (node in NODE_MODULES and name and _):
-            raise SystemExit(f"-p {item!r}: expected NODE.NAME=VALUE with NODE in {', '.join(START_ORDER)}")
-        config["parameters"].setdefault(node, {})[name] = yaml.safe_load(value)
+        node, name, value = parse_param(item)
+        config["parameters"].setdefault(node, {})[name] = value
+    config["remaps"] = parse_remaps(args.remap)
     for key in ("seed", "transitions", "steps"):
         if not isinstance(config[key], int) or config[key] < 0:
             raise SystemExit(f"{key}={config[key]!r}: must be a non-negative integer")
     return config
+
+
+def parse_param(item: str) -> tuple[str, str, Any]:
+    """``NODE.NAME=VALUE`` with VALUE read as YAML (``100`` int, ``1e-3`` float, ``''`` or nothing:
+    the empty string, ``[a, b]`` a list): what the node's typed declaration then checks."""
+    target, eq, text = item.partition("=")
+    node, dot, name = target.partition(".")
+    if not (eq and dot and node in NODE_MODULES and name):
+        raise SystemExit(f"-p {item!r}: expected NODE.NAME=VALUE with NODE in {', '.join(START_ORDER)}")
+    try:
+        value = yaml.safe_load(text) if text.strip() else ""
+    except yaml.YAMLError as exc:
+        raise SystemExit(f"-p {item!r}: value {text!r} is not valid YAML: {exc}") from None
+    if value is None:
+        value = ""
+    if isinstance(value, dict):
+        raise SystemExit(f"-p {item!r}: value {text!r} is a mapping; a parameter takes a scalar or a list")
+    return node, name, value
+
+
+def _key_matches(key: str, fqn: str) -> bool:
+    """Whether a params-file key (``/**``, ``/**/sm_learner``, ``sm_learner``, ``/ns/sm_learner``)
+    names the node ``fqn``, with rcl's wildcards (``**``: any tokens, ``*``: one token)."""
+    def match(k: list[str], n: list[str]) -> bool:
+        if not k:
+            return not n
+        if k[0] == "**":
+            return any(match(k[1:], n[i:]) for i in range(len(n) + 1))
+        return bool(n) and k[0] in ("*", n[0]) and match(k[1:], n[1:])
+    return match([t for t in key.split("/") if t], [t for t in fqn.split("/") if t])
+
+
+def merge_params_file(parameters: dict[str, dict[str, Any]], path: str, namespace: str = "/") -> None:
+    """Merge a ROS 2 params YAML into the per-node parameters (later files win)."""
+    try:
+        with open(path) as fh:
+            data = yaml.safe_load(fh) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise SystemExit(f"--params-file {path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise SystemExit(f"--params-file {path}: expected a mapping of node names, got {type(data).__name__}")
+    matched = False
+    for key, body in data.items():
+        values = (body or {}).get("ros__parameters") if isinstance(body, dict) else None
+        if not isinstance(values, dict):
+            raise SystemExit(f"--params-file {path}: entry {key!r} has no 'ros__parameters' mapping")
+        for short, name in NODE_NAMES.items():
+            if any(_key_matches(str(key), ns + name) for ns in ("/", f"{namespace.rstrip('/')}/")):
+                parameters.setdefault(short, {}).update(values)
+                matched = True
+    if not matched:
+        raise SystemExit(f"--params-file {path}: no entry names a node of the graph "
+                         f"({', '.join(NODE_NAMES.values())})")
+
+
+def normalize_namespace(ns: str) -> str:
+    """``robot1`` / ``/robot1/`` -> ``/robot1``; empty -> ``/``. Checked by rcl's own rules."""
+    ns = "/" + ns.strip().strip("/") if ns.strip().strip("/") else "/"
+    import re
+    if not re.fullmatch(r"/|(/[A-Za-z_][A-Za-z0-9_]*)+", ns) or "__" in ns:
+        raise SystemExit(f"--namespace {ns!r}: a ROS namespace is /-separated tokens of letters, digits and _ "
+                         "(not starting with a digit, no '__')")
+    return ns
+
+
+def parse_remaps(items: list[str]) -> dict[str, list[str]]:
+    """``NODE:FROM:=TO`` -> {node: ["FROM:=TO", ...]} (rcl's own remap syntax per node process)."""
+    out: dict[str, list[str]] = {}
+    for item in items:
+        node, colon, rule = item.partition(":")
+        src, assign, dst = rule.partition(":=")
+        if not (colon and assign and node in NODE_MODULES and src and dst):
+            raise SystemExit(f"-r {item!r}: expected NODE:FROM:=TO with NODE in {', '.join(START_ORDER)}")
+        out.setdefault(node, []).append(f"{src}:={dst}")
+    return out
 
 
 def node_parameters(config: dict[str, Any], run_dir: Path) -> dict[str, dict[str, Any]]:
@@ -121,27 +209,50 @@ def node_parameters(config: dict[str, Any], run_dir: Path) -> dict[str, dict[str
     return params
 
 
-def ros_args(params: dict[str, Any]) -> list[str]:
-    out = ["--ros-args"]
-    for name, value in params.items():
-        if isinstance(value, bool):
-            text = "true" if value else "false"
-        elif isinstance(value, (list, tuple)):
-            text = "[" + ",".join(json.dumps(v) for v in value) + "]"
-        else:
-            text = str(value)
-        out += ["-p", f"{name}:={text}"]
+def write_params_file(name: str, params: dict[str, Any], params_dir: Path) -> Path:
+    """``<run>/params/<name>.yaml`` in ROS 2's params-file form, for any namespace (``/**/node``)."""
+    params_dir.mkdir(parents=True, exist_ok=True)
+    path = params_dir / f"{name}.yaml"
+    body = {f"/**/{NODE_NAMES[name]}": {"ros__parameters": {k: (list(v) if isinstance(v, tuple) else v)
+                                                            for k, v in params.items()}}}
+    path.write_text(f"# {name}: the parameters sm-launch gave this node; restart it with params/commands.sh\n"
+                    + yaml.safe_dump(body, sort_keys=False, default_flow_style=False))
+    return path
+
+
+def ros_args(params_file: Path, namespace: str = "/", remaps: list[str] | None = None) -> list[str]:
+    out = ["--ros-args", "--params-file", str(params_file)]
+    if namespace != "/":
+        out += ["-r", f"__ns:={namespace}"]
+    for rule in remaps or []:
+        out += ["-r", rule]
     return out
 
 
+def node_command(name: str, config: dict[str, Any], run_dir: Path) -> list[str]:
+    """The command line of one node: its module, its params file, namespace and remaps."""
+    params_file = write_params_file(name, config["_params"][name], run_dir / "params")
+    return [sys.executable, "-m", NODE_MODULES[name],
+            *ros_args(params_file, config.get("namespace", "/"), config.get("remaps", {}).get(name))]
+
+
+def write_commands(config: dict[str, Any], run_dir: Path, domain: int) -> Path:
+    """``<run>/params/commands.sh``: the environment and one command line per node, to restart
+    any of them by hand from the run's own files."""
+    import shlex
+    lines = ["#!/bin/sh", "# the node commands of this run (start the recorder first, the explorer last)",
+             f"export ROS_DOMAIN_ID={domain} ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')}"]
+    for name in START_ORDER:
+        if name in config["nodes"]:
+            lines.append(shlex.join(node_command(name, config, run_dir)) + " &")
+    lines.append("wait")
+    path = run_dir / "params" / "commands.sh"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 # ---------------------------------------------------------------------- processes
-def _die_with_parent() -> None:  # runs in the child: SIGTERM it if the launcher dies
-    try:
-        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-
-
 @dataclass
 class Proc:
     name: str
@@ -156,13 +267,17 @@ class Proc:
             return ""
 
 
-def start_node(name: str, params: dict[str, Any], env: dict[str, str], log_dir: Path) -> Proc:
-    log = log_dir / f"{name}.log"
-    cmd = [sys.executable, "-m", NODE_MODULES[name], *ros_args(params)]
+def start_node(name: str, config: dict[str, Any], run_dir: Path, env: dict[str, str]) -> Proc:
+    """Start one node process. No ``preexec_fn`` (Python code between fork and exec can deadlock
+    on the launcher's DDS threads): the node binds itself to this process (``SM_PARENT_PID``,
+    :func:`sm_msgs_py.ros_env.bind_to_parent`) before it initialises rclpy."""
+    log = run_dir / "logs" / f"{name}.log"
+    cmd = node_command(name, config, run_dir)
     handle = open(log, "wb")
-    popen = subprocess.Popen(cmd, env=env, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             start_new_session=True, preexec_fn=_die_with_parent)
+    popen = subprocess.Popen(cmd, env={**env, ros_env.PARENT_PID_VAR: str(os.getpid())}, stdout=handle,
+                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     handle.close()
+    params = config["_params"][name]
     ends_itself = name == "explorer" or (name == "learner" and bool(params.get("exit_when_done")))
     return Proc(name, popen, log, expected_exit=ends_itself)
 
@@ -195,8 +310,8 @@ class Observed:
     positions: Any = None
 
 
-def make_observer(observed: Observed):
-    """The launcher's own rclpy node: it watches metrics, status and diagnostics."""
+def make_observer(observed: Observed, namespace: str = "/"):
+    """The launcher's own rclpy node (in the run's namespace): it watches metrics, status and diagnostics."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Float32MultiArray
@@ -204,7 +319,7 @@ def make_observer(observed: Observed):
     from sm_msgs_py import codecs, topics
     from sm_msgs_py.errors import ContractError
 
-    node = rclpy.create_node("sm_launch")
+    node = rclpy.create_node("sm_launch", namespace=namespace)
 
     def safe(fn):
         def cb(msg):
@@ -227,18 +342,21 @@ def make_observer(observed: Observed):
     node.create_subscription(DiagnosticArray, topics.METRICS.name,
                              safe(lambda m: observed.metrics.append(codecs.decode_metrics(m))), topics.METRICS.qos)
     node.create_subscription(DiagnosticArray, topics.LEARNER_STATUS.name,
-                             safe(lambda m: observed.learner.update(codecs.decode_metrics(m))), topics.LEARNER_STATUS.qos)
+                             safe(lambda m: observed.learner.update(codecs.decode_metrics(m))),
+                             topics.LEARNER_STATUS.subscription_qos())
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, safe(on_diag), topics.DIAGNOSTICS.qos)
     node.create_subscription(Float32MultiArray, topics.ENCODING.name,
                              safe(lambda m: setattr(observed, "encoding", codecs.decode_matrix(m, "probe", "encoding"))),
-                             topics.ENCODING.qos)
+                             topics.ENCODING.subscription_qos())
     node.create_subscription(Float32MultiArray, topics.PROBE_POSITION.name,
                              safe(lambda m: setattr(observed, "positions",
                                                     codecs.decode_matrix(m, "probe", "position"))), topics.LATCHED_QOS)
     return node
 
 
-OBSERVED_TOPICS = {"/sm/encoding", "/sm/learner/status"}
+def _observed_topics() -> set[str]:
+    from sm_msgs_py import topics
+    return {topics.ENCODING.name, topics.LEARNER_STATUS.name}
 
 
 def readiness(nodes: list[str]) -> dict[str, int]:
@@ -255,7 +373,7 @@ def readiness(nodes: list[str]) -> dict[str, int]:
     add(topics.ENCODING.name, "evaluator", "recorder")
     add(topics.LEARNER_STATUS.name, "evaluator", "recorder")
     add(topics.SENSATION.name, "recorder")
-    for topic in OBSERVED_TOPICS & set(need):  # the launcher's own observer subscribes there too
+    for topic in _observed_topics() & set(need):  # the launcher's own observer subscribes there too
         need[topic] += 1
     return need
 
@@ -306,7 +424,7 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
     sim = obs.diagnostics.get("sm_simulator", {})
     rejected = {name: int(v.get("rejected", 0)) for name, v in obs.diagnostics.items()}
     final = dict(obs.metrics[-1]) if obs.metrics else {}
-    checkpoint = Path(config["_params"]["learner"]["checkpoint"])
+    checkpoint_param = str(config["_params"]["learner"].get("checkpoint") or "")
     summary = {
         "status": status,
         "failed_nodes": failed,
@@ -322,7 +440,8 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
                         "received_by_learner": int(max(obs.learner.get("received", 0),
                                                        obs.diagnostics.get("sm_learner", {}).get("received", 0))),
                         "rejected": sum(rejected.values()), "rejected_by_node": rejected},
-        "paths": {"bag": str(bag_path), "checkpoint": str(checkpoint) if checkpoint.exists() else None,
+        "paths": {"bag": str(bag_path), "checkpoint": (checkpoint_param if checkpoint_param and Path(checkpoint_param).is_file()
+                                                else None),
                   "metrics": str(metrics_csv), "plots": plots, "logs": {p.name: str(p.log) for p in procs}},
         "bag": bag_info,
     }
@@ -331,6 +450,25 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
 
 
 # ---------------------------------------------------------------------- main
+def choose_domain(requested: int | None) -> int:
+    """``--domain-id``, else an exported ROS_DOMAIN_ID (the user's own tools are in it), else a
+    free private one."""
+    if requested is not None:
+        return requested
+    exported = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if exported:
+        if not exported.isdigit() or not 0 <= int(exported) <= 232:
+            raise SystemExit(f"ROS_DOMAIN_ID={exported!r}: must be an integer in 0..232")
+        return int(exported)
+    return ros_env.claim_domain_id()
+
+
+def join_line(domain: int) -> str:
+    """What a user types so that ``ros2 topic echo`` and friends see this run's graph."""
+    return (f"export ROS_DOMAIN_ID={domain} "
+            f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')}")
+
+
 def run_id(config: dict[str, Any]) -> str:
     return f"{time.strftime('%Y%m%d-%H%M%S')}-{config['world']}-{config['exploration']}-s{config['seed']}"
 
@@ -344,25 +482,27 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.discovery:
         os.environ["SM_DISCOVERY"] = args.discovery
-    domain = args.domain_id if args.domain_id is not None else ros_env.claim_domain_id()
+    domain = choose_domain(args.domain_id)
     env = ros_env.child_env(domain)
     ros_env.configure(os.environ, domain)
+    write_commands(config, run_dir, domain)
 
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=["sm_launch"])
     obs = Observed()
-    observer = make_observer(obs)
+    observer = make_observer(obs, config["namespace"])
     procs: list[Proc] = []
     status, failed = "completed", []
     t0 = time.monotonic()
     print(f"[sm-launch] run {run_dir}  domain {domain}  discovery {os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}"
-          f"  nodes {','.join(config['nodes'])}", flush=True)
+          f"  namespace {config['namespace']}  nodes {','.join(config['nodes'])}", flush=True)
+    print(f"[sm-launch] to join this graph from another shell: {join_line(domain)}", flush=True)
     try:
         for name in START_ORDER:
             if name in config["nodes"] and name != "explorer":
-                procs.append(start_node(name, config["_params"][name], env, run_dir / "logs"))
+                procs.append(start_node(name, config, run_dir, env))
         present = config["nodes"] + config["remote_nodes"]  # local and remote nodes of the graph
         need = readiness(present) if "explorer" in config["nodes"] else {}
         deadline = time.monotonic() + args.ready_timeout
@@ -378,7 +518,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"{missing}", file=sys.stderr, flush=True)
                 break
         if "explorer" in config["nodes"] and not failed:
-            procs.append(start_node("explorer", config["_params"]["explorer"], env, run_dir / "logs"))
+            procs.append(start_node("explorer", config, run_dir, env))
         (run_dir / "pids.json").write_text(json.dumps({p.name: p.popen.pid for p in procs}))
         next_status = 0.0
         done_since: float | None = None

@@ -61,13 +61,17 @@ def world_description(world, exploration: str) -> codecs.WorldDescription:
 class SimulatorNode(SmNode):
     def __init__(self) -> None:
         super().__init__("sm_simulator")
-        world_name = self.param("world", "discrete", "world: discrete | arm | arm_rgb")
-        seed = self.param("seed", 0, "seed of the world, the motor-independent translations and everything else")
-        regime = self.param("exploration", "MMT", "exploration regime: MTM | MM | MMT")
-        block = self.param("block_size", 100, "MMT: attempted transitions between two translations")
+        world_name = self.param("world", "discrete", "world: discrete | arm | arm_rgb",
+                                choices=("discrete", "arm", "arm_rgb"))
+        seed = self.param("seed", 0, "seed of the world, the motor-independent translations and everything else",
+                          low=0)
+        regime = self.param("exploration", "MMT", "exploration regime: MTM | MM | MMT", choices=("MTM", "MM", "MMT"))
+        block = self.param("block_size", 100, "MMT: attempted transitions between two translations", low=1)
         self.per_message = self.param("transitions_per_message", 100,
-                                      "valid transitions gathered into one /sm/transitions message")
-        flush = self.param("flush_period", 0.2, "seconds after which a partial transition batch is published")
+                                      "valid transitions gathered into one /sm/transitions message", low=1,
+                                      high=1_000_000)
+        flush = self.param("flush_period", 0.2, "seconds after which a partial transition batch is published",
+                           low=0.001, high=3600.0)
         self.echo_samples = self.param("publish_samples", True,
                                        "publish joint state and sensation for each command (last of a batch)")
         try:

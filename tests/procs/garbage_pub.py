@@ -48,6 +48,9 @@ def garbage():
     ]
 
 
+CONTRACT_QOS = {t.name: t.qos for t in topics.ALL_TOPICS}  # what the real publisher offers (latched or not)
+
+
 def main() -> None:
     good_pairs = int(sys.argv[1])
     rclpy.init()
@@ -56,7 +59,7 @@ def main() -> None:
     pubs = {}
     for topic, msg in msgs:
         if (topic, type(msg)) not in pubs:
-            pubs[(topic, type(msg))] = node.create_publisher(type(msg), topic, topics.STREAM_QOS)
+            pubs[(topic, type(msg))] = node.create_publisher(type(msg), topic, CONTRACT_QOS[topic])
     wait_matched(node, pubs.values(), timeout=30)
     time.sleep(0.5)
     for topic, msg in msgs:
