@@ -124,9 +124,32 @@ METRICS = Topic("sm/metrics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS,
 DIAGNOSTICS = Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "every node",
                     "launcher, recorder", "per-node counters: received, rejected, published, discarded")
 
+# Visualization (ground truth: the room, the positions p). Frames: see WORLD_FRAME and below.
+WORLD_MARKERS = Topic("sm/visualization/world", "visualization_msgs/msg/MarkerArray", LATEST_QOS,
+                      "simulator", "recorder, sm-foxglove, RViz",
+                      "the world in frame sm_world: walls, objects, arm at the current motor state, rays, "
+                      "translation (discrete: coloured grid, explored window)", ground_truth=True)
+ENCODING_CLOUD = Topic("sm/visualization/encoding", "sensor_msgs/msg/PointCloud2", LATEST_QOS,
+                       "evaluator", "recorder, sm-foxglove, RViz",
+                       "probe grid's h (x, y, z; first 3 principal components when dim_H > 3, frame "
+                       "sm_encoding_pca) coloured by the true position p", ground_truth=True)
+PROJECTION_MARKERS = Topic("sm/visualization/projection", "visualization_msgs/msg/MarkerArray",
+                           LATEST_QOS, "evaluator", "recorder, sm-foxglove, RViz",
+                           "in frame sm_position: p, the affine projection of h into P, a line from each to its p",
+                           ground_truth=True)
+
+# Frames of the visualization topics (no TF tree: each is a fixed frame of its own panel).
+WORLD_FRAME = "sm_world"            # the room (arm) or the torus grid (discrete), room-fixed
+ENCODING_FRAME = "sm_encoding"      # h itself, dim_H <= 3 (zero-padded to 3)
+ENCODING_PCA_FRAME = "sm_encoding_pca"  # first three principal components of h, dim_H > 3
+POSITION_FRAME = "sm_position"      # the position space P of p (egocentric, arm base at the origin)
+
+VISUALIZATION_TOPICS: tuple[Topic, ...] = (WORLD_MARKERS, ENCODING_CLOUD, PROJECTION_MARKERS)
+
 ALL_TOPICS: tuple[Topic, ...] = (
     WORLD_DESCRIPTION, PROBE_MOTOR, PROBE_POSITION, MOTOR_COMMAND, MOTOR_COMMAND_BATCH, JOINT_STATES,
     SENSATION, TRANSITIONS, TRANSLATION, ENCODING, LEARNER_STATUS, SIMULATOR_STATUS, METRICS, DIAGNOSTICS,
+    *VISUALIZATION_TOPICS,
 )
 # absolute names in the root namespace (compare with graph queries and bags of an un-namespaced run)
 GROUND_TRUTH_TOPICS = frozenset(t.absolute for t in ALL_TOPICS if t.ground_truth)

@@ -3,7 +3,10 @@
 It holds the ground truth the learner never sees (the probe grid's positions p), computes
 Q_p and Q_h of each published encoding with :mod:`sm_learner.metrics`, and publishes them
 with the learner's latest step and loss on ``/sm/metrics`` (DiagnosticArray), one log line
-per evaluation.
+per evaluation. With ``publish_visualization`` (default on) each evaluation is also drawn, stamped
+like its metrics message: the probe grid's h as a PointCloud2 coloured by p (frame sm_encoding, or
+sm_encoding_pca for the first three principal components when dim_H > 3), and the paper's Fig. 4
+projection panel (p, h affinely projected into P, a line between them) as a MarkerArray in sm_position.
 """
 from __future__ import annotations
 
@@ -11,13 +14,16 @@ import math
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float32MultiArray
+from visualization_msgs.msg import MarkerArray
 
 from sm_msgs_py import codecs, topics
 from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import SmNode, run
 
 from sm_learner.metrics import dissimilarities
+from sm_learner.visual import encoding_points, position_colours, projection_markers
 
 
 class EvaluatorNode(SmNode):
@@ -30,7 +36,13 @@ class EvaluatorNode(SmNode):
         self.evaluations = 0
         self.last_step = -1
         self.pending: np.ndarray | None = None
+        self.visualize = bool(self.param("publish_visualization", True,
+                                         "publish h as a PointCloud2 and its projection into P as a MarkerArray"))
         self.pub_metrics = self.create_publisher(DiagnosticArray, topics.METRICS.name, topics.METRICS.qos)
+        if self.visualize:
+            self.pub_cloud = self.create_publisher(PointCloud2, topics.ENCODING_CLOUD.name, topics.ENCODING_CLOUD.qos)
+            self.pub_projection = self.create_publisher(MarkerArray, topics.PROJECTION_MARKERS.name,
+                                                        topics.PROJECTION_MARKERS.qos)
         self.create_subscription(Float32MultiArray, topics.PROBE_POSITION.name,
                                  self.guarded(topics.PROBE_POSITION.name, self.on_positions), topics.LATCHED_QOS)
         self.create_subscription(DiagnosticArray, topics.LEARNER_STATUS.name,
@@ -73,10 +85,22 @@ class EvaluatorNode(SmNode):
         loss = float(self.status.get("loss", math.nan))
         self.last_step = step
         values = {"step": step, "loss": loss, "Q_p": float(q["Q_p"]), "Q_h": float(q["Q_h"])}
-        self.pub_metrics.publish(codecs.encode_metrics(values, self.get_name(), stamp_ns=self.now_ns()))
+        stamp = self.now_ns()
+        self.pub_metrics.publish(codecs.encode_metrics(values, self.get_name(), stamp_ns=stamp))
+        if self.visualize:
+            self._draw(h, values, stamp)
         self.evaluations += 1
         if self.evaluations % max(self.log_every, 1) == 0:
             self.get_logger().info(f"step {step:>8d}  loss {loss:.4g}  Q_p {values['Q_p']:.4f}  Q_h {values['Q_h']:.4f}")
+
+    def _draw(self, h: np.ndarray, values: dict, stamp: int) -> None:
+        """h in its space (coloured by p) and h projected into P beside p, stamped like the metrics."""
+        points, pca = encoding_points(h)
+        frame = topics.ENCODING_PCA_FRAME if pca else topics.ENCODING_FRAME
+        self.pub_cloud.publish(codecs.encode_point_cloud(points, position_colours(self.positions), frame, stamp))
+        label = f"step {values['step']}  Q_p {values['Q_p']:.4f}  Q_h {values['Q_h']:.4f}"
+        specs, _ = projection_markers(h, self.positions, label)
+        self.pub_projection.publish(codecs.encode_markers(specs, topics.POSITION_FRAME, stamp))
 
     def counters(self) -> dict[str, float]:
         return {"evaluations": self.evaluations}

@@ -34,10 +34,11 @@ NODE_MODULES = {
     "learner": "sm_learner.nodes.learner",
     "evaluator": "sm_learner.nodes.evaluator",
     "explorer": "sm_sim.nodes.explorer",
+    "foxglove": "sm_learner.nodes.foxglove_relay",
 }
-START_ORDER = ("recorder", "simulator", "learner", "evaluator", "explorer")
+START_ORDER = ("recorder", "foxglove", "simulator", "learner", "evaluator", "explorer")
 NODE_NAMES = {"recorder": "sm_recorder", "simulator": "sm_simulator", "learner": "sm_learner",
-              "evaluator": "sm_evaluator", "explorer": "sm_explorer"}
+              "evaluator": "sm_evaluator", "explorer": "sm_explorer", "foxglove": "sm_foxglove"}
 DEFAULT_CONFIG = Path(__file__).with_name("launch_default.yaml")
 REPO_BAGS = Path.cwd() / "bags"
 
@@ -91,7 +92,23 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--ready-timeout", type=float, default=120.0,
                     help="seconds to wait for the nodes' subscriptions before the explorer starts")
     ap.add_argument("--status-period", type=float, default=2.0, help="seconds between progress lines")
+    add_foxglove_args(ap)
     return ap.parse_args(argv)
+
+
+def add_foxglove_args(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--foxglove", action="store_true",
+                    help="also start sm-foxglove: the graph live in Foxglove (WebSocket on 127.0.0.1)")
+    ap.add_argument("--foxglove-port", type=int, default=None, metavar="PORT",
+                    help="port of sm-foxglove's WebSocket server (default 8765; 0 = any free port, see its log)")
+
+
+def apply_foxglove(args: argparse.Namespace, config: dict[str, Any]) -> None:
+    """``--foxglove`` adds the relay node to the run; ``--foxglove-port`` sets its port."""
+    if getattr(args, "foxglove", False) and "foxglove" not in config["nodes"]:
+        config["nodes"].append("foxglove")
+    if getattr(args, "foxglove_port", None) is not None:
+        config["parameters"].setdefault("foxglove", {})["port"] = int(args.foxglove_port)
 
 
 def resolve(args: argparse.Namespace) -> dict[str, Any]:
@@ -104,6 +121,7 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     if args.nodes:
         config["nodes"] = [n.strip() for n in args.nodes.split(",") if n.strip()]
     config["remote_nodes"] = [n.strip() for n in args.wait_for.split(",") if n.strip()]
+    apply_foxglove(args, config)
     for flag, names in (("--nodes", config["nodes"]), ("--wait-for", config["remote_nodes"])):
         unknown = [n for n in names if n not in NODE_MODULES]
         if unknown:
@@ -286,7 +304,7 @@ def stop_all(procs: list[Proc], grace: float = 15.0) -> None:
     """SIGINT the nodes stage by stage, upstream first (the explorer, then the simulator, which
     publishes its last partial batch, then learner and evaluator, the recorder last, so it keeps
     the final messages); SIGKILL any that outlive ``grace``."""
-    stages = (("explorer",), ("simulator",), ("learner", "evaluator"), ("recorder",))
+    stages = (("explorer",), ("simulator",), ("learner", "evaluator"), ("recorder", "foxglove"))
     for stage in stages:
         group = [p for p in procs if p.name in stage and p.popen.poll() is None]
         for p in group:

@@ -19,12 +19,14 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, String
+from visualization_msgs.msg import MarkerArray
 
 from sm_msgs_py import codecs, topics
 from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import SmNode, run
 
 from sm_sim import Exploration, SimConfigError, make_world
+from sm_sim.scene import scene
 
 _SENSATION_MSG = {"distance": "LaserScan", "rgb": "Image", "abstract": "Float32MultiArray"}
 
@@ -74,6 +76,12 @@ class SimulatorNode(SmNode):
                            low=0.001, high=3600.0)
         self.echo_samples = self.param("publish_samples", True,
                                        "publish joint state and sensation for each command (last of a batch)")
+        self.visualize = bool(self.param("publish_visualization", True,
+                                         "publish the world as a MarkerArray (room, arm, rays, translation)"))
+        self.markers_period = float(self.param("markers_period", 1.0,
+                                               "seconds between two world pictures while the scene moves"))
+        self.markers_keepalive = float(self.param("markers_keepalive", 10.0,
+                                                  "seconds after which an unchanged world picture is sent again"))
         try:
             self.world = make_world(world_name, int(seed))
             self.exploration = Exploration(self.world, regime, int(seed), block_size=int(block))
@@ -115,6 +123,7 @@ class SimulatorNode(SmNode):
                                  self.guarded(topics.MOTOR_COMMAND_BATCH.name, self.on_command_batch), stream)
         self.create_timer(float(flush), self.flush)
         self.create_timer(0.1, lambda: self._publish_status(0.0))
+        self._setup_markers()
         self.get_logger().info(
             f"world={world_name} seed={seed} exploration={regime} sensation={self.kind}[{self.world.sensation_size}] "
             f"probe grid {probe_m.shape[0]} states; world parameters (not published): {self.world.describe()}")
@@ -151,16 +160,47 @@ class SimulatorNode(SmNode):
             raise ContractError("position", motors.tolist(), exc.reason) from None
         self.commands += len(results)
         self._rows.extend(r.transition for r in results if r.transition is not None)
+        stamp = self.now_ns()
         if self.echo_samples and results:
-            self._echo(motors[-1], results[-1])
+            self._echo(motors[-1], results[-1], stamp)
+        if results:
+            self._scene_state = (motors[-1].copy(), results[-1].translation, results[-1].sensation, stamp)
         if len(self._rows) >= self.per_message:
             self.flush()
 
-    def _echo(self, m: np.ndarray, res) -> None:
-        stamp = self.now_ns()
+    def _echo(self, m: np.ndarray, res, stamp: int) -> None:
         self.pub_joints.publish(codecs.encode_motor_state(m, self.joint_names, stamp))
         if res.sensation is not None:
             self.pub_sensation.publish(codecs.encode_sensation(res.sensation, self.kind, stamp))
+
+    # ------------------------------------------------------------------ visualization
+    def _setup_markers(self) -> None:
+        """The world picture: on a timer, only when the scene moved (or after the keep-alive), so its
+        rate stays bounded however fast commands come. Stamped like the joint state it shows."""
+        self._scene_state = None
+        self._scene_sent: tuple | None = None
+        self._scene_sent_at = -np.inf
+        if not self.visualize:
+            return
+        self.pub_markers = self.create_publisher(MarkerArray, topics.WORLD_MARKERS.name, topics.WORLD_MARKERS.qos)
+        m0 = np.clip(np.zeros(len(self.joint_names)), self.low, self.high)
+        t0 = self.exploration.translation.copy()
+        sensed, valid = self.world.sense(m0, t0)
+        self._scene_state = (m0, t0, sensed[0] if valid[0] else None, self.now_ns())
+        self.publish_markers()
+        self.create_timer(max(self.markers_period, 0.05), self.publish_markers)
+
+    def publish_markers(self) -> None:
+        state = self._scene_state
+        if state is None:
+            return
+        now = time.monotonic()
+        if state is self._scene_sent and now - self._scene_sent_at < self.markers_keepalive:
+            return
+        motor, translation, sensation, stamp = state
+        specs = scene(self.world, motor, translation, sensation)
+        self.pub_markers.publish(codecs.encode_markers(specs, topics.WORLD_FRAME, stamp))
+        self._scene_sent, self._scene_sent_at = state, now
 
     # ------------------------------------------------------------------ output
     def flush(self) -> None:
