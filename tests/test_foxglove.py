@@ -1,0 +1,112 @@
+"""sm-foxglove relays the graph to Foxglove: a WebSocket client connects, subscribes, decodes.
+
+A simulator (world pictures on) and an evaluator (pictures switched off by its parameter) run as
+processes with the relay, on 127.0.0.1 and a port the relay picks. The client speaks the Foxglove
+WebSocket protocol: it reads the advertised channels (CDR, the bag's ros2msg schemas), subscribes to
+the world picture and the latched world description, and decodes the binary messages it receives.
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+import re
+import struct
+import time
+
+import pytest
+import rclpy
+import websockets
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from sm_msgs_py import codecs, topics
+from sm_msgs_py.bag import message_definition
+from proc_util import reap, start, wait_for
+
+pytestmark = pytest.mark.integration
+
+SUBPROTOCOL = "foxglove.sdk.v1"
+
+
+def node_cmd(module: str, **params) -> list[str]:
+    args = ["-m", module, "--ros-args"]
+    for k, v in params.items():
+        args += ["-p", f"{k}:={v}"]
+    return args
+
+
+async def fetch(port: int, wanted: list[str], timeout: float = 30.0) -> tuple[dict, dict]:
+    """Connect, wait until ``wanted`` topics are advertised, subscribe to them and collect one message
+    of each: ({topic: channel advertisement}, {topic: payload bytes})."""
+    channels: dict[str, dict] = {}
+    received: dict[str, bytes] = {}
+    by_sub: dict[int, str] = {}
+    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL]) as ws:
+        assert ws.subprotocol == SUBPROTOCOL
+        deadline = time.monotonic() + timeout
+        subscribed = False
+        while len(received) < len(wanted):
+            left = deadline - time.monotonic()
+            assert left > 0, (sorted(channels), sorted(received))
+            frame = await asyncio.wait_for(ws.recv(), left)
+            if isinstance(frame, str):
+                op = json.loads(frame)
+                if op.get("op") == "advertise":
+                    for ch in op["channels"]:
+                        channels[ch["topic"]] = ch
+            else:
+                assert frame[0] == 1, frame[:1]                      # MessageData
+                sub_id, _log_time = struct.unpack_from("<IQ", frame, 1)
+                received.setdefault(by_sub[sub_id], frame[13:])
+            if not subscribed and all(t in channels for t in wanted):
+                subs = [{"id": i + 1, "channelId": channels[t]["id"]} for i, t in enumerate(wanted)]
+                by_sub.update({s["id"]: t for s, t in zip(subs, wanted)})
+                await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                subscribed = True
+    return channels, received
+
+
+def test_relay_serves_the_graph_to_a_foxglove_client(tmp_path):
+    procs = [
+        start(node_cmd("sm_sim.nodes.simulator", world="arm", exploration="MMT", seed=5, markers_keepalive=0.5),
+              tmp_path / "sim.log"),
+        start(node_cmd("sm_learner.nodes.evaluator", publish_visualization="false"), tmp_path / "evaluator.log"),
+        start(node_cmd("sm_learner.nodes.foxglove_relay", port=0), tmp_path / "relay.log"),
+    ]
+    try:
+        log = tmp_path / "relay.log"
+        assert wait_for(lambda: re.search(r"listening on ws://127\.0\.0\.1:(\d+)", log.read_text()), 60, 0.2), log.read_text()
+        port = int(re.search(r"listening on ws://127\.0\.0\.1:(\d+)", log.read_text()).group(1))
+        wanted = [topics.WORLD_MARKERS.name, topics.WORLD_DESCRIPTION.name]
+        channels, received = asyncio.run(fetch(port, wanted))
+
+        # every contract topic of a fixed type is advertised, as CDR with the bags' ros2msg schema
+        for t in topics.ALL_TOPICS:
+            if t.type.count("/") != 2:
+                continue
+            ch = channels[t.name]
+            assert (ch["encoding"], ch["schemaName"], ch["schemaEncoding"]) == ("cdr", t.type, "ros2msg")
+            assert ch["schema"] == message_definition(t.type)
+        # the world picture decodes to the arm's room, in the world frame
+        specs = codecs.decode_markers(deserialize_message(received[topics.WORLD_MARKERS.name], MarkerArray),
+                                      topics.WORLD_FRAME)
+        assert {"walls", "objects", "arm", "translation_label"} <= {s["ns"] for s in specs}
+        # a latched topic published before the client came is sent to it on subscription
+        desc = codecs.decode_world_description(deserialize_message(received[topics.WORLD_DESCRIPTION.name], String))
+        assert desc.world == "arm" and desc.seed == 5
+
+        # the evaluator's pictures are switched off by its parameter: no publisher on their topics
+        rclpy.init()
+        try:
+            node = rclpy.create_node("test_foxglove_observer")
+            assert wait_for(lambda: node.count_publishers(topics.METRICS.name) >= 1, 30)
+            assert node.count_publishers(topics.ENCODING_CLOUD.name) == 0
+            assert node.count_publishers(topics.PROJECTION_MARKERS.name) == 0
+            assert node.count_publishers(topics.WORLD_MARKERS.name) == 1
+            node.destroy_node()
+        finally:
+            rclpy.try_shutdown()
+    finally:
+        reap(procs)
+    assert "Traceback" not in (tmp_path / "relay.log").read_text()
