@@ -22,11 +22,40 @@ from visualization_msgs.msg import MarkerArray
 
 from sm_msgs_py import codecs, topics
 from sm_msgs_py.bag import message_definition
-from proc_util import reap, start, wait_for
+from proc_util import REPO, reap, start, wait_for
 
 pytestmark = pytest.mark.integration
 
 SUBPROTOCOL = "foxglove.sdk.v1"
+
+
+def test_layout_file_is_current_and_names_contract_topics():
+    """docs/foxglove_layout.json is what scripts/foxglove_layout.py writes from the contract."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("foxglove_layout", REPO / "scripts" / "foxglove_layout.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    on_disk = json.loads((REPO / "docs" / "foxglove_layout.json").read_text())
+    assert on_disk == mod.layout(), "docs/foxglove_layout.json is stale: run python scripts/foxglove_layout.py"
+    panels = []
+
+    def walk(node):
+        if isinstance(node, dict):
+            if node.get("type") == "panel":
+                panels.append(node)
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(on_disk)
+    three_d = {p["config"]["followTf"]: set(p["config"]["topics"]) for p in panels if p["panelType"] == "ThreeDee"}
+    assert three_d == {topics.WORLD_FRAME: {topics.WORLD_MARKERS.name}, topics.ENCODING_FRAME: {topics.ENCODING_CLOUD.name},
+                       topics.POSITION_FRAME: {topics.PROJECTION_MARKERS.name}}
+    plotted = [s["value"] for p in panels if p["panelType"] == "Plot" for s in p["config"]["paths"]]
+    assert sorted(re.findall(r'key=="(\w+)"', " ".join(plotted))) == ["Q_h", "Q_p", "loss"]
+    assert all(v.startswith(topics.METRICS.name + ".status[0].values") for v in plotted)
 
 
 def node_cmd(module: str, **params) -> list[str]:

@@ -10,6 +10,12 @@ Commands arrive one by one (``/sm/motor_command``, JointState, what a real arm d
 speaks) or K at a time (``/sm/motor_command_batch``), the fast path for simulation; in the
 batched path only the last command of each batch is echoed on the live joint-state and
 sensation topics (the transitions topic stays the complete record).
+
+With ``publish_visualization`` (default on) the world is also drawn on ``/sm/visualization/world``
+(MarkerArray in frame ``sm_world``, built by :mod:`sm_sim.scene`): at most every ``markers_period``
+seconds while the scene moves, stamped like the joint state it shows, and again after
+``markers_keepalive`` seconds when nothing moved. The picture is built on the timer, never per
+command, so its cost does not grow with the command rate.
 """
 from __future__ import annotations
 
