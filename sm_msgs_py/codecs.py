@@ -518,7 +518,8 @@ def encode_markers(specs: Sequence[Mapping[str, Any]], frame_id: str, stamp_ns: 
         sx, sy, sz = (float(v) for v in spec.get("scale", (1.0, 1.0, 1.0)))
         m.scale.x, m.scale.y, m.scale.z = sx, sy, sz
         r, g, b, a = _rgba(f"markers[{i}].color", spec.get("color", (1.0, 1.0, 1.0, 1.0)))
-        m.color = ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a))
+        # ColorRGBA is float32: round here so a message equals itself after a CDR round trip
+        m.color = ColorRGBA(r=_f32(r), g=_f32(g), b=_f32(b), a=_f32(a))
         if "points" in spec:
             pts = _points3(f"markers[{i}].points", spec["points"])
             if kind == "line_list" and len(pts) % 2:
@@ -528,7 +529,8 @@ def encode_markers(specs: Sequence[Mapping[str, Any]], frame_id: str, stamp_ns: 
             m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in pts]
             if "colors" in spec:
                 cols = _rgba(f"markers[{i}].colors", spec["colors"], len(pts))
-                m.colors = [ColorRGBA(r=float(c[0]), g=float(c[1]), b=float(c[2]), a=float(c[3])) for c in cols]
+                c32 = cols.astype(np.float32).astype(np.float64)
+                m.colors = [ColorRGBA(r=float(c[0]), g=float(c[1]), b=float(c[2]), a=float(c[3])) for c in c32]
         elif kind in _LIST_TYPES:
             raise ContractError(f"markers[{i}].points", None, f"a {kind} marker needs points")
         if kind == "text":

@@ -26,5 +26,14 @@ def messages(seed: int = 11, count: int = 6):
             world="arm", joint_names=["joint1", "joint2", "joint3"], motor_low=[-3.14159, -3.14159, -3.14159],
             motor_high=[3.14159, 3.14159, 3.14159], sensation_kind="distance", sensation_size=10))),
         ("/test/probe", codecs.encode_matrix(rng.standard_normal((125, 3)).astype(np.float32), "probe", "motor")),
+        ("/test/markers", codecs.encode_markers([
+            {"ns": "lines", "type": "line_list", "points": rng.standard_normal((6, 3)), "colors": rng.uniform(0, 1, (6, 4)),
+             "scale": (0.1, 0.0, 0.0)},
+            {"ns": "dots", "type": "sphere_list", "points": rng.standard_normal((5, 2)), "color": (1.0, 0.5, 0.0)},
+            {"ns": "label", "type": "text", "text": "step 7  Q_p 0.01", "position": (1.0, 2.0, 0.0)},
+            {"ns": "sensor", "type": "sphere", "position": (0.5, -0.5, 0.0), "scale": (0.2, 0.2, 0.2)},
+        ], "sm_world", 987654321)),
+        ("/test/cloud", codecs.encode_point_cloud(rng.standard_normal((17, 3)).astype(np.float32),
+                                                  rng.uniform(0, 1, (17, 3)), "sm_encoding", 11)),
     ]
     return out
