@@ -5,8 +5,8 @@
 
 Top row: a 3D panel of the world (frame sm_world), a 3D panel of h (frame sm_encoding) and the
 projection panel (frame sm_position, the paper's Fig. 4 right). Bottom row: plots of loss, Q_p and
-Q_h from /sm/metrics. Topic names and frames come from sm_msgs_py.topics, so the layout follows the
-contract; tests/test_foxglove.py checks that the file in docs/ is what this script writes.
+Q_h from /sm/metrics. Topic names (absolute: a run in the root namespace, as its bag names them) and
+frames come from sm_msgs_py.topics, so the layout follows the contract; tests/test_foxglove.py checks that the file in docs/ is what this script writes.
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ OUT = Path(__file__).resolve().parents[1] / "docs" / "foxglove_layout.json"
 
 def metric_path(key: str) -> str:
     """Foxglove message path of one metric: DiagnosticArray key-values hold numbers as strings."""
-    return f'{topics.METRICS.name}.status[0].values[:]{{key=="{key}"}}.value'
+    return f'{topics.METRICS.absolute}.status[0].values[:]{{key=="{key}"}}.value'
 
 
 def three_d(title: str, frame: str, shown: dict[str, fl.BaseRendererTopicSettings]) -> fl.ThreeDeePanel:
@@ -39,12 +39,12 @@ def plot(title: str, keys: list[str]) -> fl.PlotPanel:
 
 def layout() -> dict:
     world = three_d("world (sm_world)", topics.WORLD_FRAME,
-                    {topics.WORLD_MARKERS.name: fl.BaseRendererRosMarkerTopicSettings(visible=True)})
+                    {topics.WORLD_MARKERS.absolute: fl.BaseRendererRosMarkerTopicSettings(visible=True)})
     encoding = three_d("h (sm_encoding)", topics.ENCODING_FRAME,
-                       {topics.ENCODING_CLOUD.name: fl.BaseRendererPointCloudTopicSettings(
+                       {topics.ENCODING_CLOUD.absolute: fl.BaseRendererPointCloudTopicSettings(
                            visible=True, color_mode="rgb", color_field="rgb", point_size=8)})
     projection = three_d("h projected into P, beside p (sm_position)", topics.POSITION_FRAME,
-                         {topics.PROJECTION_MARKERS.name: fl.BaseRendererRosMarkerTopicSettings(visible=True)})
+                         {topics.PROJECTION_MARKERS.absolute: fl.BaseRendererRosMarkerTopicSettings(visible=True)})
     top = fl.SplitContainer(direction="row", items=[fl.SplitItem(content=world), fl.SplitItem(content=encoding),
                                                     fl.SplitItem(content=projection)])
     bottom = fl.SplitContainer(direction="row", items=[fl.SplitItem(content=plot("loss", ["loss"])),

@@ -51,11 +51,11 @@ def test_layout_file_is_current_and_names_contract_topics():
 
     walk(on_disk)
     three_d = {p["config"]["followTf"]: set(p["config"]["topics"]) for p in panels if p["panelType"] == "ThreeDee"}
-    assert three_d == {topics.WORLD_FRAME: {topics.WORLD_MARKERS.name}, topics.ENCODING_FRAME: {topics.ENCODING_CLOUD.name},
-                       topics.POSITION_FRAME: {topics.PROJECTION_MARKERS.name}}
+    assert three_d == {topics.WORLD_FRAME: {topics.WORLD_MARKERS.absolute}, topics.ENCODING_FRAME: {topics.ENCODING_CLOUD.absolute},
+                       topics.POSITION_FRAME: {topics.PROJECTION_MARKERS.absolute}}
     plotted = [s["value"] for p in panels if p["panelType"] == "Plot" for s in p["config"]["paths"]]
     assert sorted(re.findall(r'key=="(\w+)"', " ".join(plotted))) == ["Q_h", "Q_p", "loss"]
-    assert all(v.startswith(topics.METRICS.name + ".status[0].values") for v in plotted)
+    assert all(v.startswith(topics.METRICS.absolute + ".status[0].values") for v in plotted)
 
 
 def node_cmd(module: str, **params) -> list[str]:
@@ -107,32 +107,34 @@ def test_relay_serves_the_graph_to_a_foxglove_client(tmp_path):
         log = tmp_path / "relay.log"
         assert wait_for(lambda: re.search(r"listening on ws://127\.0\.0\.1:(\d+)", log.read_text()), 60, 0.2), log.read_text()
         port = int(re.search(r"listening on ws://127\.0\.0\.1:(\d+)", log.read_text()).group(1))
-        wanted = [topics.WORLD_MARKERS.name, topics.WORLD_DESCRIPTION.name]
+        wanted = [topics.WORLD_MARKERS.absolute, topics.WORLD_DESCRIPTION.absolute]
         channels, received = asyncio.run(fetch(port, wanted))
 
         # every contract topic of a fixed type is advertised, as CDR with the bags' ros2msg schema
         for t in topics.ALL_TOPICS:
             if t.type.count("/") != 2:
                 continue
-            ch = channels[t.name]
+            ch = channels[t.absolute]
             assert (ch["encoding"], ch["schemaName"], ch["schemaEncoding"]) == ("cdr", t.type, "ros2msg")
             assert ch["schema"] == message_definition(t.type)
         # the world picture decodes to the arm's room, in the world frame
-        specs = codecs.decode_markers(deserialize_message(received[topics.WORLD_MARKERS.name], MarkerArray),
+        specs = codecs.decode_markers(deserialize_message(received[topics.WORLD_MARKERS.absolute], MarkerArray),
                                       topics.WORLD_FRAME)
         assert {"walls", "objects", "arm", "translation_label"} <= {s["ns"] for s in specs}
         # a latched topic published before the client came is sent to it on subscription
-        desc = codecs.decode_world_description(deserialize_message(received[topics.WORLD_DESCRIPTION.name], String))
+        desc = codecs.decode_world_description(deserialize_message(received[topics.WORLD_DESCRIPTION.absolute], String))
         assert desc.world == "arm" and desc.seed == 5
 
         # the evaluator's pictures are switched off by its parameter: no publisher on their topics
         rclpy.init()
         try:
             node = rclpy.create_node("test_foxglove_observer")
-            assert wait_for(lambda: node.count_publishers(topics.METRICS.name) >= 1, 30)
-            assert node.count_publishers(topics.ENCODING_CLOUD.name) == 0
-            assert node.count_publishers(topics.PROJECTION_MARKERS.name) == 0
-            assert node.count_publishers(topics.WORLD_MARKERS.name) == 1
+            assert wait_for(lambda: node.count_publishers(topics.METRICS.absolute) >= 1
+                            and node.count_publishers(topics.WORLD_MARKERS.absolute) >= 1, 30)
+            time.sleep(1.0)  # the rest of the evaluator's endpoints, had it created any
+            assert node.count_publishers(topics.ENCODING_CLOUD.absolute) == 0
+            assert node.count_publishers(topics.PROJECTION_MARKERS.absolute) == 0
+            assert node.count_publishers(topics.WORLD_MARKERS.absolute) == 1
             node.destroy_node()
         finally:
             rclpy.try_shutdown()

@@ -172,10 +172,10 @@ def _points(marker) -> np.ndarray:
 def test_world_markers_match_the_recorded_motor_state_and_rays(recorded):
     msgs = recorded["messages"]
     world = make_world("arm", SEED)
-    joints = {_ns(m.header.stamp): np.array(m.position) for _, m in msgs[topics.JOINT_STATES.name]}
-    scans = {_ns(m.header.stamp): np.array(m.ranges, dtype=np.float32) for _, m in msgs[topics.SENSATION.name]}
-    translations = np.vstack([np.asarray(m.data, dtype=np.float32).reshape(-1, 2) for _, m in msgs[topics.TRANSLATION.name]])
-    pictures = [m for _, m in msgs[topics.WORLD_MARKERS.name]]
+    joints = {_ns(m.header.stamp): np.array(m.position) for _, m in msgs[topics.JOINT_STATES.absolute]}
+    scans = {_ns(m.header.stamp): np.array(m.ranges, dtype=np.float32) for _, m in msgs[topics.SENSATION.absolute]}
+    translations = np.vstack([np.asarray(m.data, dtype=np.float32).reshape(-1, 2) for _, m in msgs[topics.TRANSLATION.absolute]])
+    pictures = [m for _, m in msgs[topics.WORLD_MARKERS.absolute]]
     assert len(pictures) >= 3
     stamps = [_ns(ma.markers[0].header.stamp) for ma in pictures]
     assert all(s > 0 for s in stamps) and stamps == sorted(stamps)
@@ -210,10 +210,10 @@ def test_world_markers_match_the_recorded_motor_state_and_rays(recorded):
 
 def test_point_clouds_are_the_published_encodings(recorded):
     msgs = recorded["messages"]
-    encodings = [np.array(m.data, dtype=np.float32).reshape(m.layout.dim[0].size, -1) for _, m in msgs[topics.ENCODING.name]]
-    p = np.array(msgs[topics.PROBE_POSITION.name][0][1].data, dtype=np.float32).reshape(-1, 2)
-    clouds = [m for _, m in msgs[topics.ENCODING_CLOUD.name]]
-    assert len(clouds) == len(msgs[topics.METRICS.name]) >= 3
+    encodings = [np.array(m.data, dtype=np.float32).reshape(m.layout.dim[0].size, -1) for _, m in msgs[topics.ENCODING.absolute]]
+    p = np.array(msgs[topics.PROBE_POSITION.absolute][0][1].data, dtype=np.float32).reshape(-1, 2)
+    clouds = [m for _, m in msgs[topics.ENCODING_CLOUD.absolute]]
+    assert len(clouds) == len(msgs[topics.METRICS.absolute]) >= 3
     colours = position_colours(p.astype(np.float64))
     for c in clouds:
         assert c.header.frame_id == topics.ENCODING_FRAME and [f.name for f in c.fields] == ["x", "y", "z", "rgb"]
@@ -226,9 +226,9 @@ def test_point_clouds_are_the_published_encodings(recorded):
 
 def test_projection_markers_give_back_the_evaluators_q_p(recorded):
     msgs = recorded["messages"]
-    metrics = {_ns(m.header.stamp): {kv.key: float(kv.value) for kv in m.status[0].values} for _, m in msgs[topics.METRICS.name]}
-    p = np.array(msgs[topics.PROBE_POSITION.name][0][1].data, dtype=np.float32).reshape(-1, 2).astype(np.float64)
-    panels = [m for _, m in msgs[topics.PROJECTION_MARKERS.name]]
+    metrics = {_ns(m.header.stamp): {kv.key: float(kv.value) for kv in m.status[0].values} for _, m in msgs[topics.METRICS.absolute]}
+    p = np.array(msgs[topics.PROBE_POSITION.absolute][0][1].data, dtype=np.float32).reshape(-1, 2).astype(np.float64)
+    panels = [m for _, m in msgs[topics.PROJECTION_MARKERS.absolute]]
     assert len(panels) == len(metrics)
     for ma in panels:
         by = _markers(ma)
@@ -245,8 +245,8 @@ def test_projection_markers_give_back_the_evaluators_q_p(recorded):
 def test_projection_is_the_affine_one(recorded):
     """The last panel's projection is the least-squares affine image of the last evaluated encoding."""
     msgs = recorded["messages"]
-    p = np.array(msgs[topics.PROBE_POSITION.name][0][1].data, dtype=np.float32).reshape(-1, 2).astype(np.float64)
-    last_cloud = msgs[topics.ENCODING_CLOUD.name][-1][1]
+    p = np.array(msgs[topics.PROBE_POSITION.absolute][0][1].data, dtype=np.float32).reshape(-1, 2).astype(np.float64)
+    last_cloud = msgs[topics.ENCODING_CLOUD.absolute][-1][1]
     rec = np.frombuffer(bytes(last_cloud.data), dtype=np.float32).reshape(-1, 4)[:, :3].astype(np.float64)
-    proj = _points(_markers(msgs[topics.PROJECTION_MARKERS.name][-1][1])["projection"])[:, :2]
+    proj = _points(_markers(msgs[topics.PROJECTION_MARKERS.absolute][-1][1])["projection"])[:, :2]
     assert np.allclose(proj, affine_projection(rec, p), atol=1e-9)

@@ -34,9 +34,10 @@ class FoxgloveRelay(SmNode):
     def __init__(self) -> None:
         super().__init__("sm_foxglove")
         host = str(self.param("host", "127.0.0.1", "address the WebSocket server binds to (127.0.0.1: this machine only)"))
-        port = int(self.param("port", 8765, "WebSocket port (0: any free port, logged at start)"))
+        port = int(self.param("port", 8765, "WebSocket port (0: any free port, logged at start)", low=0, high=65535))
         self.wanted = [str(t) for t in self.param("topics", [t.name for t in topics.ALL_TOPICS],
-                                                  "topic names to relay (default: every contract topic)")]
+                                                  "topic names to relay (default: every contract topic, resolved "
+                                                  "under the node's namespace)")]
         self._lock = threading.Lock()
         self._channels: dict[str, Channel] = {}
         self._latched: dict[str, bytes] = {}
@@ -49,18 +50,19 @@ class FoxgloveRelay(SmNode):
         self._pending: set[str] = set()
         for name in self.wanted:
             t = contract.get(name)
+            resolved = self.resolve_topic_name(name)
             if t is not None and t.type.count("/") == 2:
-                self._relay(name, t.type, t.qos)
+                self._relay(resolved, t.type, t.subscription_qos(), latched=t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
             else:
-                self._pending.add(name)
+                self._pending.add(resolved)
         self.create_timer(DISCOVERY_PERIOD_S, self._discover)
 
     # -- ROS side
-    def _relay(self, name: str, type_name: str, qos: Any) -> None:
+    def _relay(self, name: str, type_name: str, qos: Any, latched: bool) -> None:
+        """Relay the absolute topic ``name``: a Foxglove channel of the same name, a raw subscription."""
         schema = Schema(name=type_name, encoding=bag.SCHEMA_ENCODING,
                         data=bag.message_definition(type_name).encode("utf-8"))
         channel = Channel(name, message_encoding=bag.MESSAGE_ENCODING, schema=schema)
-        latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         with self._lock:
             self._channels[name] = channel
 
@@ -85,7 +87,8 @@ class FoxgloveRelay(SmNode):
             if not offers:
                 continue
             self._pending.discard(name)
-            self._relay(name, types[0], adapt_qos(offers))
+            qos = adapt_qos(offers)
+            self._relay(name, types[0], qos, latched=qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
             self.get_logger().info(f"relaying {name} [{types[0]}]")
 
     # -- Foxglove side (ServerListener)

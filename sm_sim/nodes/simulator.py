@@ -85,9 +85,10 @@ class SimulatorNode(SmNode):
         self.visualize = bool(self.param("publish_visualization", True,
                                          "publish the world as a MarkerArray (room, arm, rays, translation)"))
         self.markers_period = float(self.param("markers_period", 1.0,
-                                               "seconds between two world pictures while the scene moves"))
+                                               "seconds between two world pictures while the scene moves", low=0.05))
         self.markers_keepalive = float(self.param("markers_keepalive", 10.0,
-                                                  "seconds after which an unchanged world picture is sent again"))
+                                                  "seconds after which an unchanged world picture is sent again",
+                                                  low=0.05))
         try:
             self.world = make_world(world_name, int(seed))
             self.exploration = Exploration(self.world, regime, int(seed), block_size=int(block))
@@ -194,7 +195,7 @@ class SimulatorNode(SmNode):
         sensed, valid = self.world.sense(m0, t0)
         self._scene_state = (m0, t0, sensed[0] if valid[0] else None, self.now_ns())
         self.publish_markers()
-        self.create_timer(max(self.markers_period, 0.05), self.publish_markers)
+        self.create_timer(self.markers_period, self.publish_markers)
 
     def publish_markers(self) -> None:
         state = self._scene_state
