@@ -1,6 +1,12 @@
 """MCAP bags in rosbag2's layout: write raw CDR as it arrived, read back even when damaged.
 
-Layout (what ``rosbag2_storage_mcap`` writes in Jazzy; see docs/bags.md):
+A bag is a **folder** as ``ros2 bag record`` leaves it (:class:`BagWriter` given a path without
+``.mcap``): ``<folder>/run_0.mcap`` (``run_1.mcap``... when a later recording adds to the same
+folder) beside ``metadata.yaml`` in rosbag2's format (version 9), written when the bag closes.
+A path ending in ``.mcap`` writes that one file only. Readers take either: :func:`bag_files`
+lists a bag's files, :class:`BagReader` and :func:`bag_summary` open a folder or a file.
+
+Layout of each file (what ``rosbag2_storage_mcap`` writes in Jazzy; see docs/bags.md):
 
 * header profile ``ros2``; one schema per message type, named ``pkg/msg/Type``, encoding
   ``ros2msg``, data = the full message definition (:func:`message_definition`);
@@ -8,6 +14,8 @@ Layout (what ``rosbag2_storage_mcap`` writes in Jazzy; see docs/bags.md):
   Jazzy string form) and ``topic_type_hash`` (``RIHS01_...``, from the wheels' type description);
 * messages: log time = receive time, publish time = the publisher's source timestamp when known,
   data = the CDR payload exactly as DDS delivered it (encapsulation header included);
+* a metadata record ``rosbag2`` whose ``serialized_metadata`` is the bag's metadata as YAML
+  (the body of metadata.yaml), written at close, as rosbag2's ``update_metadata`` does;
 * chunked (768 KiB, uncompressed, as rosbag2's default), message indexes, chunk indexes,
   statistics and summary offsets. Unlike rosbag2 the chunk CRCs are kept: they let a reader
   tell a corrupt chunk from a good one.
@@ -41,8 +49,8 @@ from mcap.writer import CompressionType, Writer
 from . import cdr
 
 __all__ = [
-    "BagDamagedWarning", "BagReader", "BagWriter", "BagMessage", "bag_summary", "message_definition",
-    "message_class", "qos_to_yaml", "read_messages", "type_hash",
+    "BagDamagedWarning", "BagReader", "BagWriter", "BagMessage", "bag_files", "bag_summary", "message_definition",
+    "message_class", "qos_to_yaml", "read_bag_metadata", "read_messages", "type_hash",
 ]
 
 log = logging.getLogger(__name__)
@@ -53,6 +61,10 @@ MESSAGE_ENCODING = "cdr"
 LIBRARY = "sm_msgs_py.bag (mcap-python)"
 CHUNK_SIZE = 768 * 1024  # mcap-cpp's default chunk size, which rosbag2 keeps
 SEPARATOR = "=" * 80
+METADATA_FILE = "metadata.yaml"
+METADATA_VERSION = 9  # rosbag2 in Jazzy
+FILE_STEM = "run"     # <folder>/run_<index>.mcap
+ROS_DISTRO = "jazzy"
 MAX_DEPTH = 50
 
 # Field types of a .msg: the first word of a line, with an optional array suffix. Same rule as
@@ -218,6 +230,71 @@ def qos_to_yaml(profiles: Iterable[Any]) -> str:
     return "\n".join(items) if items else "[]"
 
 
+def qos_to_dicts(profiles: Iterable[Any]) -> list[dict]:
+    """The offered QoS profiles as metadata.yaml version 9 lists them (the same fields as
+    :func:`qos_to_yaml`, as YAML mappings instead of one string)."""
+    def t(d: Any) -> dict:
+        ns = _duration_ns(d)
+        return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    return [{"history": _policy(q.history), "depth": int(q.depth), "reliability": _policy(q.reliability),
+             "durability": _policy(q.durability), "deadline": t(q.deadline), "lifespan": t(q.lifespan),
+             "liveliness": _policy(q.liveliness), "liveliness_lease_duration": t(q.liveliness_lease_duration),
+             "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions)} for q in profiles]
+
+
+def _qos_list(qos: Any) -> list[dict]:
+    """add_topic's ``qos`` argument (None, a profile, a list of them, a YAML string) as dicts."""
+    import yaml
+    if qos is None:
+        return []
+    if isinstance(qos, str):
+        loaded = yaml.safe_load(qos) if qos.strip() else []
+        return loaded if isinstance(loaded, list) else []
+    return qos_to_dicts(qos if isinstance(qos, (list, tuple)) else [qos])
+
+
+# ---------------------------------------------------------------- bag folders
+def bag_files(path: str | os.PathLike) -> list[Path]:
+    """The .mcap files of a bag: a .mcap file itself; for a folder, the files its metadata.yaml
+    lists, or (no metadata.yaml, e.g. a recording that never closed) its ``*.mcap`` files in
+    index order. FileNotFoundError when there is none."""
+    p = Path(path)
+    if p.is_file():
+        return [p]
+    if not p.is_dir():
+        raise FileNotFoundError(f"bag {p} does not exist")
+    meta = p / METADATA_FILE
+    if meta.is_file():
+        info = read_bag_metadata(p)
+        files = [p / Path(f).name for f in info.get("relative_file_paths") or []]
+        missing = [str(f) for f in files if not f.is_file()]
+        if missing:
+            raise FileNotFoundError(f"bag {p}: {METADATA_FILE} lists missing file(s) {missing}")
+        if files:
+            return files
+    files = sorted((f for f in p.glob("*.mcap") if f.is_file()), key=_file_index)
+    if not files:
+        raise FileNotFoundError(f"bag directory {p} holds no .mcap file")
+    return files
+
+
+def _file_index(path: Path) -> tuple[int, str]:
+    m = re.search(r"_(\d+)$", path.stem)
+    return (int(m.group(1)) if m else -1, path.name)
+
+
+def read_bag_metadata(folder: str | os.PathLike) -> dict:
+    """The ``rosbag2_bagfile_information`` mapping of a bag folder's metadata.yaml."""
+    import yaml
+    path = Path(folder) / METADATA_FILE
+    with open(path) as fh:
+        data = yaml.safe_load(fh) or {}
+    info = data.get("rosbag2_bagfile_information") if isinstance(data, dict) else None
+    if not isinstance(info, dict):
+        raise ValueError(f"{path}: no rosbag2_bagfile_information mapping")
+    return info
+
+
 # ---------------------------------------------------------------- writer
 _open_writers: "weakref.WeakSet[BagWriter]" = weakref.WeakSet()
 
@@ -241,8 +318,24 @@ class BagWriter:
 
     def __init__(self, path: str | os.PathLike, *, chunk_size: int = CHUNK_SIZE,
                  compression: CompressionType = CompressionType.NONE, library: str = LIBRARY) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        target = Path(path)
+        self.folder: Optional[Path] = None if target.suffix == ".mcap" else target
+        self._previous: dict = {}
+        if self.folder is not None:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            if (self.folder / METADATA_FILE).is_file():  # a later recording adds a file to the bag
+                self._previous = read_bag_metadata(self.folder)
+            index = 0
+            while (self.folder / f"{FILE_STEM}_{index}.mcap").exists():
+                index += 1
+            self.path = self.folder / f"{FILE_STEM}_{index}.mcap"
+        else:
+            self.path = target
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._qos: dict[str, list[dict]] = {}
+        self._hashes: dict[str, str] = {}
+        self._first_ns: Optional[int] = None
+        self._last_ns: Optional[int] = None
         self._file: Optional[io.BufferedWriter] = open(self.path, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
         self._writer.start(profile=PROFILE, library=library)
@@ -282,6 +375,8 @@ class BagWriter:
             else:
                 qos_text = qos_to_yaml([qos])
             th = type_hash(full) if type_hash_str is None else type_hash_str
+            self._qos[name] = _qos_list(qos)
+            self._hashes[name] = th
             cid = self._writer.register_channel(
                 topic=name, message_encoding=MESSAGE_ENCODING, schema_id=self._schemas[full],
                 metadata={"offered_qos_profiles": qos_text, "topic_type_hash": th})
@@ -312,6 +407,9 @@ class BagWriter:
                 publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
                 sequence=self._sequence[topic] & 0xFFFFFFFF)
             self.counts[topic] += 1
+            t = int(log_time_ns)
+            self._first_ns = t if self._first_ns is None else min(self._first_ns, t)
+            self._last_ns = t if self._last_ns is None else max(self._last_ns, t)
         finally:
             self._done()
 
@@ -348,6 +446,13 @@ class BagWriter:
         self.closed = True
         _open_writers.discard(self)
         try:
+            info = self.metadata()
+            try:  # the rosbag2 metadata record, as rosbag2_storage_mcap's update_metadata writes it
+                import yaml
+                self._writer.add_metadata("rosbag2", {"serialized_metadata": yaml.safe_dump(
+                    info, sort_keys=False, default_flow_style=False)})
+            except Exception as exc:  # noqa: BLE001 - the messages matter more than this record
+                log.warning(f"{self.path}: rosbag2 metadata record not written: {exc}")
             self._writer.finish()
         finally:
             if self._file is not None:
@@ -358,6 +463,59 @@ class BagWriter:
                     pass
                 self._file.close()
                 self._file = None
+        if self.folder is not None:
+            self._write_metadata_file(info)
+
+    # -- metadata
+    def _file_info(self) -> dict:
+        count = sum(self.counts.values())
+        start = self._first_ns if self._first_ns is not None else 0
+        duration = (self._last_ns - self._first_ns) if self._first_ns is not None else 0
+        return {"path": self.path.name, "starting_time": {"nanoseconds_since_epoch": start},
+                "duration": {"nanoseconds": duration}, "message_count": count}
+
+    def metadata(self) -> dict:
+        """The bag's metadata in rosbag2's format (version 9): the body of metadata.yaml. In a
+        folder that already held a bag, the earlier files and their counts are included."""
+        prev = self._previous
+        files = [f for f in (prev.get("files") or []) if isinstance(f, dict)] + [self._file_info()]
+        topics: dict[str, dict] = {}
+        for entry in prev.get("topics_with_message_count") or []:
+            meta = dict(entry.get("topic_metadata") or {})
+            if meta.get("name"):
+                topics[meta["name"]] = {"topic_metadata": meta, "message_count": int(entry.get("message_count", 0))}
+        for name, type_name in self._types.items():
+            old = topics.get(name)
+            meta = {"name": name, "type": type_name, "serialization_format": MESSAGE_ENCODING,
+                    "offered_qos_profiles": self._qos.get(name, []), "type_description_hash": self._hashes.get(name, "")}
+            topics[name] = {"topic_metadata": meta, "message_count": self.counts[name] + (old["message_count"] if old else 0)}
+        timed = [f for f in files if f["message_count"]]
+        start = min((f["starting_time"]["nanoseconds_since_epoch"] for f in timed), default=0)
+        end = max((f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"] for f in timed),
+                  default=start)
+        return {
+            "version": METADATA_VERSION,
+            "storage_identifier": "mcap",
+            "duration": {"nanoseconds": end - start},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": sum(f["message_count"] for f in files),
+            "topics_with_message_count": list(topics.values()),
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [f["path"] for f in files],
+            "files": files,
+            "custom_data": None,
+            "ros_distro": ROS_DISTRO,
+        }
+
+    def _write_metadata_file(self, info: dict) -> None:
+        """``<folder>/metadata.yaml``, replaced atomically (a reader never sees half of it)."""
+        import yaml
+        assert self.folder is not None
+        tmp = self.folder / (METADATA_FILE + ".tmp")
+        tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False,
+                                      default_flow_style=False))
+        os.replace(tmp, self.folder / METADATA_FILE)
 
     def __enter__(self) -> "BagWriter":
         return self
@@ -401,6 +559,12 @@ class BagReader:
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
+        if self.path.is_dir():  # a bag folder: its one file (bag_files for a folder of several)
+            files = bag_files(self.path)
+            if len(files) > 1:
+                raise ValueError(f"bag {self.path} has {len(files)} files {[f.name for f in files]}: "
+                                 "open each of bag_files() (bag_summary and replay take the folder)")
+            self.path = files[0]
         if not self.path.is_file():
             raise FileNotFoundError(str(self.path))
         self._scan = _Scan()
@@ -583,8 +747,29 @@ def read_messages(path: str | os.PathLike, topics: Optional[Iterable[str]] = Non
 
 
 def bag_summary(path: str | os.PathLike) -> dict:
-    """See :meth:`BagReader.summary`."""
-    return BagReader(path).summary()
+    """See :meth:`BagReader.summary`; for a folder of several files, their sums (``files``:
+    each file's own summary)."""
+    files = bag_files(path)
+    if len(files) == 1:
+        out = BagReader(files[0]).summary()
+        if Path(path).is_dir():
+            out["folder"] = str(path)
+        return out
+    parts = [BagReader(f).summary() for f in files]
+    counts: dict[str, int] = {}
+    types: dict[str, str] = {}
+    for part in parts:
+        for t, n in part["message_counts"].items():
+            counts[t] = counts.get(t, 0) + n
+        types.update(part["types"])
+    starts = [p["start_time_ns"] for p in parts if p["start_time_ns"] is not None]
+    ends = [p["end_time_ns"] for p in parts if p["end_time_ns"] is not None]
+    return {"path": str(path), "folder": str(path), "files": parts, "indexed": all(p["indexed"] for p in parts),
+            "profile": parts[0]["profile"], "topics": sorted(types), "types": types, "message_counts": counts,
+            "message_count": sum(counts.values()), "start_time_ns": min(starts) if starts else None,
+            "end_time_ns": max(ends) if ends else None,
+            "chunk_count": sum(p["chunk_count"] or 0 for p in parts),
+            "damaged": any(p["damaged"] for p in parts), "error": "; ".join(p["error"] for p in parts if p["error"])}
 
 
 def now_ns() -> int:

@@ -157,3 +157,71 @@ def test_close_from_a_signal_handler_during_a_write_finishes_the_file(tmp_path):
         w.write("/sm/transitions", msg, 1)
     w.close()             # idempotent
     assert bag.bag_summary(path)["indexed"]
+
+
+# ---------------------------------------------------------------- rosbag2 bag folders
+def _record_folder(folder, n_transitions=7, t0=5_000):
+    items = _many(n_transitions)
+    with bag.BagWriter(folder) as w:
+        w.add_topic(topics.TRANSITIONS.name, topics.TRANSITIONS.type, topics.TRANSITIONS.qos)
+        w.add_topic("/robot1/" + topics.LEARNER_STATUS.name, topics.LEARNER_STATUS.type, [topics.LEARNER_STATUS.qos])
+        for i, (_, _, msg) in enumerate(items):
+            w.write(topics.TRANSITIONS.name, msg, t0 + 10 * i)
+        w.write("/robot1/" + topics.LEARNER_STATUS.name, codecs.encode_metrics({"step": 3}, "sm_learner"), t0 + 1)
+    return items
+
+
+def test_bag_folder_is_what_rosbag2_writes_and_an_independent_reader_opens(tmp_path):
+    from rosbags.rosbag2 import Reader
+    folder = tmp_path / "run1"
+    items = _record_folder(folder)
+    assert sorted(p.name for p in folder.iterdir()) == ["metadata.yaml", "run_0.mcap"]
+    info = bag.read_bag_metadata(folder)
+    assert info["version"] == 9 and info["storage_identifier"] == "mcap" and info["ros_distro"] == "jazzy"
+    assert info["relative_file_paths"] == ["run_0.mcap"] and info["files"][0]["path"] == "run_0.mcap"
+    assert info["starting_time"]["nanoseconds_since_epoch"] == 5_000
+    assert info["duration"]["nanoseconds"] == 10 * (len(items) - 1)
+    by_topic = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
+    assert by_topic["/sm/transitions"]["message_count"] == len(items)
+    status = by_topic["/robot1/sm/learner/status"]["topic_metadata"]
+    assert status["type"] == "diagnostic_msgs/msg/DiagnosticArray" and status["serialization_format"] == "cdr"
+    assert status["offered_qos_profiles"][0]["durability"] == "transient_local"
+    assert status["offered_qos_profiles"][0]["depth"] == 1 and status["type_description_hash"].startswith("RIHS01_")
+    # rosbags' rosbag2 reader (not our code) opens the folder; its counts are the messages it reads
+    with Reader(folder) as reader:
+        assert reader.message_count == info["message_count"] == len(items) + 1
+        read: dict = {}
+        for conn, _, raw in reader.messages():
+            read.setdefault(conn.topic, []).append(bytes(raw))
+        assert {c.topic: c.msgcount for c in reader.connections} == {t: len(v) for t, v in read.items()}
+        assert read["/sm/transitions"] == [cdr.serialize(m) for _, _, m in items]
+        qos = next(c for c in reader.connections if c.topic == "/robot1/sm/learner/status").ext.offered_qos_profiles
+        assert qos[0].depth == 1 and qos[0].durability.name == "TRANSIENT_LOCAL"
+    # the rosbag2 metadata record inside the MCAP holds the same metadata (rosbag2_storage_mcap's form)
+    with open(folder / "run_0.mcap", "rb") as f:
+        records = [m for m in make_reader(f).iter_metadata() if m.name == "rosbag2"]
+    assert len(records) == 1 and set(records[0].metadata) == {"serialized_metadata"}
+    import yaml
+    assert yaml.safe_load(records[0].metadata["serialized_metadata"]) == info
+    # our readers take the folder as well as the file
+    assert bag.bag_summary(folder)["message_counts"] == bag.bag_summary(folder / "run_0.mcap")["message_counts"]
+    assert len(list(bag.read_messages(folder, topics=[topics.TRANSITIONS.name]))) == len(items)
+
+
+def test_a_second_recording_into_the_folder_adds_a_file_and_keeps_the_first(tmp_path):
+    from rosbags.rosbag2 import Reader
+    folder = tmp_path / "run"
+    first = _record_folder(folder, 4, t0=1_000)
+    second = _record_folder(folder, 3, t0=9_000)
+    info = bag.read_bag_metadata(folder)
+    assert info["relative_file_paths"] == ["run_0.mcap", "run_1.mcap"]
+    assert [f["message_count"] for f in info["files"]] == [5, 4] and info["message_count"] == 9
+    assert info["starting_time"]["nanoseconds_since_epoch"] == 1_000
+    assert info["duration"]["nanoseconds"] == 9_000 + 20 - 1_000
+    assert bag.bag_files(folder) == [folder / "run_0.mcap", folder / "run_1.mcap"]
+    assert bag.bag_summary(folder)["message_counts"]["/sm/transitions"] == len(first) + len(second)
+    with Reader(folder) as reader:
+        n = sum(1 for c, _, _ in reader.messages() if c.topic == "/sm/transitions")
+        assert n == len(first) + len(second) == {c.topic: c.msgcount for c in reader.connections}["/sm/transitions"]
+    with pytest.raises(ValueError, match="2 files"):
+        bag.BagReader(folder)

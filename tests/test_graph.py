@@ -144,11 +144,11 @@ def test_ctrl_c_leaves_indexed_bag_and_summary(tmp_path, signame):
     assert rc == 130, text
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["status"] == "interrupted"
-    info = bag_summary(run_dir / "run.mcap")
+    info = bag_summary(run_dir)
     assert info["indexed"] and not info["damaged"], info
     counts = info["message_counts"]
     assert counts[topics.WORLD_DESCRIPTION.absolute] == 1 and counts[topics.TRANSITIONS.absolute] > 0
-    reader = BagReader(run_dir / "run.mcap")
+    reader = BagReader(run_dir)
     n = sum(1 for _ in reader.messages(topics=[topics.TRANSITIONS.absolute]))
     assert n == counts[topics.TRANSITIONS.absolute] and not reader.damaged
     pids = json.loads((run_dir / "pids.json").read_text())
@@ -172,4 +172,4 @@ def test_killed_node_is_reported_and_the_rest_stopped(tmp_path):
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["status"] == "failed" and summary["failed_nodes"] == ["simulator"]
     assert not any(alive(pid) for pid in pids.values())
-    assert bag_summary(run_dir / "run.mcap")["indexed"]
+    assert bag_summary(run_dir)["indexed"]

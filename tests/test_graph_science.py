@@ -51,7 +51,7 @@ def test_mmt_beats_mtm_through_the_graph(runs):
 
 def test_bag_holds_every_topic_with_expected_counts(runs):
     run_dir, s = runs["MMT"]
-    info = bag_summary(run_dir / "run.mcap")
+    info = bag_summary(run_dir)
     assert info["indexed"] and not info["damaged"]
     counts = info["message_counts"]
     missing = {t.absolute for t in topics.ALL_TOPICS} - set(counts)
@@ -70,7 +70,7 @@ def test_bag_holds_every_topic_with_expected_counts(runs):
     assert counts[topics.LEARNER_STATUS.absolute] >= counts[topics.ENCODING.absolute]
     # every transition row is in the bag, exactly once, with its ground-truth translation row
     rows = translation_rows = 0
-    reader = BagReader(run_dir / "run.mcap")
+    reader = BagReader(run_dir)
     for msg in reader.messages(topics=[topics.TRANSITIONS.absolute, topics.TRANSLATION.absolute]):
         if msg.topic == topics.TRANSITIONS.absolute:
             rows += len(codecs.decode_transitions(msg.message, 3, 4))
@@ -84,7 +84,7 @@ def test_recorded_bag_replays_offline(runs, tmp_path):
     from sm_learner.nodes.replay import replay
 
     run_dir, _ = runs["MMT"]
-    result = replay([run_dir / "run.mcap"], tmp_path / "replay", steps=200, eval_every=100, progress=False,
+    result = replay([run_dir], tmp_path / "replay", steps=200, eval_every=100, progress=False,
                     plots=False, threads=1)
     assert result["transitions"] == TRANSITIONS and result["skipped_messages"] == 0 and not result["damage"]
     assert result["final_step"] == 200 and result["evaluated"] and result["probe_size"] == 125
@@ -137,9 +137,9 @@ def test_arm_worlds_run_through_the_graph(tmp_path, world, sensation_type, size)
     assert t["collected"] == 3000 and t["discarded"] > 0 and t["attempted"] == t["collected"] + t["discarded"]
     assert t["commands"] == 2 * t["attempted"] and t["received_by_learner"] == 3000
     assert s["final"]["step"] == 200 and 0 < s["final"]["Q_p"] < 1
-    info = bag_summary(tmp_path / "run.mcap")
+    info = bag_summary(tmp_path)
     assert info["types"][topics.SENSATION.absolute] == sensation_type
-    reader = BagReader(tmp_path / "run.mcap")
+    reader = BagReader(tmp_path)
     sensations = [codecs.decode_sensation(m.message) for m in reader.messages(topics=[topics.SENSATION.absolute])]
     assert sensations and all(v.shape == (size,) for v in sensations)
     rows = sum(len(codecs.decode_transitions(m.message, 3, size))

@@ -1,6 +1,9 @@
-"""sm_recorder: record project topics to one MCAP bag, as rosbag2 would (raw CDR, full schemas).
+"""sm_recorder: record project topics to a rosbag2 bag folder, as rosbag2 would (raw CDR, full schemas).
 
-    python -m sm_learner.nodes.recorder --ros-args -p output:=/tmp/x.mcap [-p topics:="[/a, /b]"]
+    python -m sm_learner.nodes.recorder --ros-args -p output:=bags/run1 [-p topics:="[sm/transitions, /b]"]
+
+``output`` is a folder (``run_0.mcap`` + ``metadata.yaml``, see :mod:`sm_msgs_py.bag`) or a
+single ``.mcap`` file.
 
 Every topic is subscribed raw (the CDR bytes are stored exactly as DDS delivered them, log time =
 receive time, publish time = the publisher's source timestamp). Contract topics of a known type are
@@ -40,7 +43,7 @@ DIAGNOSTICS_PERIOD_S = 1.0
 
 def default_output() -> str:
     stamp = datetime.datetime.now().strftime("%Y%m%d_%H%M%S")
-    return os.path.join("bags", stamp, "run.mcap")
+    return os.path.join("bags", stamp)
 
 
 def default_topics() -> list[str]:
@@ -67,7 +70,8 @@ class Recorder(Node):
         super().__init__(NODE_NAME)
         ro = dict(read_only=True)  # read once at start: a change later would mean nothing
         self.declare_parameter("output", default_output(), ParameterDescriptor(
-            description="path of the .mcap file to write (folders are created); default bags/<timestamp>/run.mcap",
+            description="bag folder to write, as ros2 bag record does (<output>/run_0.mcap and metadata.yaml, "
+                        "written at close); a path ending in .mcap writes that one file; default bags/<timestamp>",
             **ro))
         self.declare_parameter("topics", default_topics(), ParameterDescriptor(
             description="topic names to record (relative names resolve under this node's namespace); contract "

@@ -108,17 +108,9 @@ class BagContents:
 
 
 def _bag_files(path: Path) -> list[Path]:
-    """A bag file, or a rosbag2 bag directory (its ``*.mcap`` files in name order)."""
-    if path.is_dir():
-        files = sorted(p for p in path.glob("*.mcap") if p.is_file())
-        if not files:
-            raise FileNotFoundError(f"bag directory {path} holds no .mcap file")
-        return files
-    if not path.exists():
-        raise FileNotFoundError(f"bag {path} does not exist")
-    if not path.is_file():
-        raise FileNotFoundError(f"bag {path} is not a file")
-    return [path]
+    """A bag file, or a rosbag2 bag folder (the files its metadata.yaml lists, else its ``*.mcap``)."""
+    from sm_msgs_py.bag import bag_files
+    return bag_files(path)
 
 
 def _deserialize(raw: bytes, type_name: str, topic: "topics.Topic"):

@@ -223,7 +223,7 @@ def node_parameters(config: dict[str, Any], run_dir: Path) -> dict[str, dict[str
     # derived from the run's flags, then the config's and -p's per-node values on top (they win)
     params = {name: {**derived.get(name, {}), **(config["parameters"].get(name) or {})} for name in NODE_MODULES}
     params["learner"].setdefault("checkpoint", str(run_dir / "checkpoint.pt"))
-    params["recorder"].setdefault("output", str(run_dir / "run.mcap"))
+    params["recorder"].setdefault("output", str(run_dir))  # the run folder is the rosbag2 bag folder
     return params
 
 
