@@ -148,7 +148,7 @@ def recorded(tmp_path_factory):
     store = get_typestore(Stores.EMPTY)
     registered: set[str] = set()
     messages: dict[str, list] = defaultdict(list)
-    with open(run_dir / "run.mcap", "rb") as f:
+    with open(run_dir / "run_0.mcap", "rb") as f:  # the run folder is a rosbag2 bag folder
         for schema, channel, message in make_reader(f).iter_messages():
             if schema.name not in registered:
                 store.register(get_types_from_msg(schema.data.decode(), schema.name))
