@@ -117,8 +117,9 @@ ENCODING = Topic("sm/encoding", "std_msgs/msg/Float32MultiArray", LATEST_QOS, "l
                  "encoding h of the probe motor grid, N x dim_H (probe, encoding)")
 LEARNER_STATUS = Topic("sm/learner/status", "diagnostic_msgs/msg/DiagnosticArray", LATEST_QOS, "learner",
                        "evaluator, launcher, recorder", "step, loss, learning rate, buffer size, counters")
-SIMULATOR_STATUS = Topic("sm/simulator/status", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "simulator",
-                         "explorer (flow control), recorder", "messages and commands processed, valid/discarded pairs")
+SIMULATOR_STATUS = Topic("sm/simulator/status", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS,
+                         "simulator or robot bridge", "explorer (flow control), recorder",
+                         "messages and commands processed, valid/discarded pairs (robot: discards by reason)")
 METRICS = Topic("sm/metrics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "evaluator",
                 "launcher, recorder", "step, loss, Q_p, Q_h")
 DIAGNOSTICS = Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "every node",
@@ -145,6 +146,32 @@ ENCODING_PCA_FRAME = "sm_encoding_pca"  # first three principal components of h,
 POSITION_FRAME = "sm_position"      # the position space P of p (egocentric, arm base at the origin)
 
 VISUALIZATION_TOPICS: tuple[Topic, ...] = (WORLD_MARKERS, ENCODING_CLOUD, PROJECTION_MARKERS)
+# ---------------------------------------------------------------- a real arm's own topics
+# Their names are configured (robot YAML, see README "Connect your arm"); these are the defaults
+# and what sm-fake-arm publishes. Sensor drivers publish best effort (sensor-data QoS), so the
+# bridge subscribes best effort: that matches both reliable and best-effort publishers.
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
+RAW_SUBSCRIPTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                                  reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+# What a ros2_control controller subscribes with (rclcpp SystemDefaultsQoS: reliable, depth 10).
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+ROBOT_JOINT_STATES = "/joint_states"
+ROBOT_SCAN = "/scan"
+ROBOT_TIP = "/tip_position"                 # ground truth: the fake arm's sensor position (PointStamped)
+ROBOT_SCENE = "/scene_translation"          # ground truth: the fake arm's scene translation (PointStamped)
+ROBOT_COMMAND_TYPES = {"trajectory": "trajectory_msgs/msg/JointTrajectory",
+                       "forward": "std_msgs/msg/Float64MultiArray"}
+
+
+def controller_topic(controller: str, command_type: str) -> str:
+    """ros2_control's command topic: ``/<controller>/joint_trajectory`` (joint_trajectory_controller)
+    or ``/<controller>/commands`` (forward_position_controller)."""
+    if command_type not in ROBOT_COMMAND_TYPES:
+        raise ValueError(f"command_type={command_type!r}: must be one of {', '.join(ROBOT_COMMAND_TYPES)}")
+    return f"/{controller.strip('/')}/" + ("joint_trajectory" if command_type == "trajectory" else "commands")
+
 
 ALL_TOPICS: tuple[Topic, ...] = (
     WORLD_DESCRIPTION, PROBE_MOTOR, PROBE_POSITION, MOTOR_COMMAND, MOTOR_COMMAND_BATCH, JOINT_STATES,

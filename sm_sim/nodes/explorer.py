@@ -6,6 +6,13 @@ it in its own configuration. Flow control: it never has more than ``window`` com
 messages in flight, counting what the simulator reports as processed, so a reliable
 subscriber's queue never overflows and no command is lost. It stops once the simulator
 reports ``transitions`` valid transitions (0: never) and then exits if asked.
+
+Robot mode (when the world description comes from the robot bridge, ``sm-robot``, and names a
+command topic): it babbles uniformly inside the configured joint limits and publishes one
+``JointTrajectory`` (one point, ``time_from_start`` set) or ``Float64MultiArray`` per command on
+the arm's controller topic, with one command in flight: the next goes out only when the bridge
+reports the previous one settled or timed out. ``dry_run`` prints the commands instead of
+sending them (nothing reaches the arm).
 """
 from __future__ import annotations
 
@@ -17,8 +24,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, String
 
 from sm_msgs_py import codecs, topics
+from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import SmNode, run
 
+from sm_sim.nodes import robot_io
 
 
 class MotorSampler:
@@ -60,6 +69,12 @@ class ExplorerNode(SmNode):
         self.target = int(self.param("transitions", 0, "stop after this many valid transitions (0: never stop)",
                                      low=0))
         self.exit_when_done = bool(self.param("exit_when_done", True, "exit once the target is reached"))
+        self.dry_run = bool(self.param("dry_run", False, "robot mode: print the commands, send nothing to the arm"))
+        self.command_subscribers = int(self.param(
+            "command_subscribers", 2, "robot mode: subscribers the command topic needs before the first command "
+            "(the arm's controller and the bridge)"))
+        self.robot: dict | None = None        # the bridge's command settings: robot mode
+        self.pub_robot = None
         self.desc: codecs.WorldDescription | None = None
         self.sampler: MotorSampler | None = None
         self.sent_messages = 0
@@ -93,8 +108,35 @@ class ExplorerNode(SmNode):
         if self.desc is None:
             self.desc = desc
             self.sampler = MotorSampler(desc, np.random.default_rng(self.seed))
+            command = desc.parameters.get("command")
+            if isinstance(command, dict) and command.get("topic"):
+                self._robot_mode(command)
             self.get_logger().info(f"exploring {desc.world}: joints {list(desc.joint_names)}, "
                                    f"target {self.target or 'unbounded'} transitions")
+
+    def _robot_mode(self, command: dict) -> None:
+        ctype = str(command.get("type", "trajectory"))
+        if ctype not in robot_io.COMMAND_CLASSES:
+            raise ContractError("parameters.command.type", ctype, f"must be one of {', '.join(robot_io.COMMAND_CLASSES)}")
+        self.robot = {"topic": str(command["topic"]), "type": ctype,
+                      "time_from_start": float(command.get("time_from_start", 1.0))}
+        self.per_message, self.window = 1, 1      # one command in flight
+        if self.dry_run:
+            if self.rate <= 0:
+                self.rate = 2.0
+            self.get_logger().info(f"DRY RUN: commands for {self.robot['topic']} are printed, not sent")
+        else:
+            self.pub_robot = self.create_publisher(robot_io.command_class(ctype), self.robot["topic"], topics.COMMAND_QOS)
+        self.get_logger().info(f"robot mode: {ctype} commands on {self.robot['topic']}, one in flight, "
+                               f"time_from_start {self.robot['time_from_start']}s")
+
+    def _send_robot(self, motor: np.ndarray) -> None:
+        r = self.robot
+        if self.dry_run:
+            self.get_logger().info(f"dry run: command {self.sent_commands}: {r['type']} on {r['topic']}: "
+                                   + ", ".join(f"{n}={v:.4f}" for n, v in zip(self.desc.joint_names, motor)))
+            return
+        self.pub_robot.publish(robot_io.encode_command(motor, self.desc.joint_names, r["type"], r["time_from_start"]))
 
     def on_sim_status(self, msg: DiagnosticArray) -> None:
         v = codecs.decode_metrics(msg, required=("messages", "commands", "attempted", "valid"))
@@ -103,6 +145,8 @@ class ExplorerNode(SmNode):
         self.sim_commands = int(v["commands"])
         self.sim_valid = int(v["valid"])
         self.sim_seen = True
+        if self.robot is not None and not self.dry_run and not self.done:
+            self.tick()  # one command in flight: send the next as soon as the bridge reports this one
 
     def counters(self) -> dict[str, float]:
         return {"sent_messages": self.sent_messages, "sent_commands": self.sent_commands,
@@ -121,12 +165,21 @@ class ExplorerNode(SmNode):
             if now >= getattr(self, "_exit_at", float("inf")):
                 self.finish(0)
             return
-        if self.sampler is None or not self.sim_seen:
+        if self.sampler is None:
+            return
+        if self.robot is not None and self.dry_run:
+            self._tick_dry_run()
+            return
+        if not self.sim_seen:
             return
         # a status from the simulator does not prove our command publisher has matched yet
-        publisher = self.pub_batch if self.per_message > 1 else self.pub_single
-        if publisher.get_subscription_count() == 0:
-            return
+        if self.robot is not None:
+            if self.pub_robot.get_subscription_count() < self.command_subscribers:
+                return
+        else:
+            publisher = self.pub_batch if self.per_message > 1 else self.pub_single
+            if publisher.get_subscription_count() == 0:
+                return
         now = time.monotonic()
         if self.rate > 0:
             self._budget = min(self._budget + self.rate * (now - self._last_tick), max(self.rate, self.per_message))
@@ -152,13 +205,33 @@ class ExplorerNode(SmNode):
                 if self._budget < n:
                     return
                 self._budget -= n
-            if self.per_message <= 1:
+            if self.robot is not None:
+                self._send_robot(self.sampler.sample(1)[0])
+            elif self.per_message <= 1:
                 motor = self.sampler.sample(1)[0]
                 self.pub_single.publish(codecs.encode_motor_state(motor, self.desc.joint_names, self.now_ns()))
             else:
                 self.pub_batch.publish(codecs.encode_motor_batch(self.sampler.sample_float32(n)))
             self.sent_messages += 1
             self.sent_commands += n
+
+
+    def _tick_dry_run(self) -> None:
+        """Print commands at ``rate`` (2 per second by default), 2 x ``transitions`` of them (20 if unbounded)."""
+        now = time.monotonic()
+        self._budget = min(self._budget + self.rate * (now - self._last_tick), 1.0)
+        self._last_tick = now
+        total = 2 * self.target if self.target else 20
+        if self.sent_commands >= total:
+            self.get_logger().info(f"dry run done: {self.sent_commands} commands printed, none sent")
+            self.done = True
+            self._finish_at = now
+            return
+        if self._budget >= 1.0:
+            self._budget -= 1.0
+            self._send_robot(self.sampler.sample(1)[0])
+            self.sent_messages += 1
+            self.sent_commands += 1
 
 
 def main() -> None:

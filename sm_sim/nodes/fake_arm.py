@@ -1,0 +1,143 @@
+"""sm-fake-arm: a stand-in robot arm behind a ros2_control-like interface (the arm world of sm_sim).
+
+It talks like a real arm, not like the simulator: it takes ``trajectory_msgs/JointTrajectory`` on
+``/<controller>/joint_trajectory`` and ``std_msgs/Float64MultiArray`` on ``/<controller>/commands``,
+moves its joints toward the target over the trajectory's ``time_from_start`` (or ``move_time``),
+and publishes at its own rates and with its own stamps: ``/joint_states`` (an extra gripper joint,
+another joint order, small noise; reliable, as joint_state_broadcaster) and ``/scan`` (LaserScan,
+sensor-data QoS: best effort; ``inf`` where nothing is within ``range_max``; NaN readings where the
+arm world calls the sensor position invalid, inside an object or outside the room). Optional
+ground truth: the sensor's position (``/tip_position``, PointStamped) and the scene translation
+(``/scene_translation``, one message per change), which moves as an MM-, MMT- or MTM-like scene.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import PointStamped
+from sensor_msgs.msg import JointState, LaserScan
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from sm_msgs_py import topics
+from sm_msgs_py.errors import ContractError
+from sm_msgs_py.node import SmNode, run
+
+from sm_sim import SimConfigError, make_world
+from sm_sim.nodes import robot_io
+from sm_sim.robot.fake_arm import ArmMotion, SceneSchedule
+
+
+class FakeArmNode(SmNode):
+    def __init__(self) -> None:
+        super().__init__("sm_fake_arm")
+        p = self.param
+        controller = str(p("controller", "arm_controller", "controller name: /<controller>/joint_trajectory, /commands"))
+        seed = int(p("seed", 0, "seed of the room, the scene translations and the joint-state noise"))
+        scene = str(p("scene", "MM", "how the scene moves: MM (never), MMT (every block_size pairs), MTM (every command)"))
+        block = int(p("block_size", 100, "MMT-like scene: commands pairs between two translations"))
+        self.move_time = float(p("move_time", 0.05, "seconds to reach a target when the command gives no duration"))
+        js_rate = float(p("joint_state_rate", 200.0, "joint states per second"))
+        scan_rate = float(p("scan_rate", 100.0, "scans (and tip positions) per second"))
+        self.noise = float(p("noise", 0.0005, "standard deviation of the joint-state position noise (rad)"))
+        range_max = float(p("range_max", 0.0, "readings at or beyond this are inf (0: the room diagonal)"))
+        self.publish_tip = bool(p("publish_tip", True, f"publish the sensor position on {topics.ROBOT_TIP}"))
+        self.publish_scene = bool(p("publish_scene", True, f"publish scene translations on {topics.ROBOT_SCENE}"))
+        extra = str(p("extra_joint", "gripper_joint", "an extra joint in /joint_states ('' = none)"))
+        for name, value in (("joint_state_rate", js_rate), ("scan_rate", scan_rate), ("move_time", self.move_time + 1),
+                            ("noise", self.noise + 1)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"parameter {name}={value}: must be positive")
+        try:
+            self.world = make_world("arm", seed)
+            self.scene = SceneSchedule(self.world, scene, seed, block_size=block)
+        except SimConfigError as exc:
+            self.get_logger().fatal(str(exc))
+            raise
+        self.range_max = range_max if range_max > 0 else self.world.max_range
+        self.names = list(self.world.joint_names)
+        self.low, self.high = self.world.motor_low, self.world.motor_high
+        # another order than the controller's, and an extra joint: the bridge picks by name
+        order = list(reversed(self.names))
+        if extra:
+            order.insert(1, extra)
+        self.published_names = order
+        self.order = [self.names.index(n) if n in self.names else -1 for n in order]
+        self.rng = np.random.default_rng(seed + 7)
+        self.motion = ArmMotion(np.zeros(len(self.names)), self.move_time)
+        self.commands = 0
+        self._cache: tuple | None = None
+        self.pub_js = self.create_publisher(JointState, topics.ROBOT_JOINT_STATES, topics.COMMAND_QOS)
+        self.pub_scan = self.create_publisher(LaserScan, topics.ROBOT_SCAN, topics.SENSOR_QOS)
+        self.pub_tip = self.create_publisher(PointStamped, topics.ROBOT_TIP, topics.SENSOR_QOS)
+        self.pub_scene = self.create_publisher(PointStamped, topics.ROBOT_SCENE, topics.STREAM_QOS)
+        self.traj_topic = topics.controller_topic(controller, "trajectory")
+        self.fwd_topic = topics.controller_topic(controller, "forward")
+        self.create_subscription(JointTrajectory, self.traj_topic, self.guarded(self.traj_topic, self.on_command),
+                                 topics.COMMAND_QOS)
+        self.create_subscription(Float64MultiArray, self.fwd_topic, self.guarded(self.fwd_topic, self.on_command),
+                                 topics.COMMAND_QOS)
+        self.create_timer(1.0 / js_rate, self.publish_joint_state)
+        self.create_timer(1.0 / scan_rate, self.publish_scan)
+        self._publish_scene(self.now_ns())
+        self.get_logger().info(f"fake arm: {self.traj_topic} / {self.fwd_topic}, joints {self.names} "
+                               f"(published as {order}), scene {scene}, move_time {self.move_time}s, "
+                               f"joint states {js_rate:g}/s, scans {scan_rate:g}/s; room: {self.world.describe()}")
+
+    def now_s(self) -> float:
+        return self.now_ns() * 1e-9
+
+    def on_command(self, msg) -> None:
+        target, duration = robot_io.decode_command(msg, self.names)
+        out = (target < self.low) | (target > self.high)
+        if out.any():
+            i = int(np.flatnonzero(out)[0])
+            raise ContractError(f"position[{self.names[i]}]", float(target[i]),
+                                f"outside the joint limits [{self.low[i]}, {self.high[i]}]")
+        now = self.now_ns()
+        if self.scene.before_command(self.commands):
+            self._publish_scene(now)
+        self.commands += 1
+        self.motion.command(target, now * 1e-9, duration)
+
+    def _publish_scene(self, stamp: int) -> None:
+        if self.publish_scene:
+            self.pub_scene.publish(robot_io.encode_point(self.scene.translation, stamp, "scene"))
+
+    def publish_joint_state(self) -> None:
+        stamp = self.now_ns()
+        pos, vel = self.motion.state(stamp * 1e-9)
+        pos = pos + self.rng.normal(0.0, self.noise, pos.shape) if self.noise > 0 else pos
+        p = [float(pos[i]) if i >= 0 else 0.02 for i in self.order]
+        v = [float(vel[i]) if i >= 0 else 0.0 for i in self.order]
+        self.pub_js.publish(robot_io.encode_joint_state(self.published_names, p, v, stamp))
+
+    def reading(self, pos: np.ndarray) -> np.ndarray:
+        """The scan the arm's sensor gives at joint positions ``pos`` in the current scene."""
+        key = (pos.tobytes(), self.scene.translation.tobytes())
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        s, valid = self.world.sense(pos[None, :], self.scene.translation)
+        r = s[0].astype(np.float32) if valid[0] else np.full(self.world.sensation_size, np.nan, np.float32)
+        r = np.where(r >= self.range_max, np.float32(np.inf), r)
+        self._cache = (key, r)
+        return r
+
+    def publish_scan(self) -> None:
+        stamp = self.now_ns()
+        pos, _ = self.motion.state(stamp * 1e-9)
+        self.pub_scan.publish(robot_io.encode_scan(self.reading(pos), stamp, self.range_max))
+        if self.publish_tip:
+            self.pub_tip.publish(robot_io.encode_point(self.world.sensor_position(pos[None, :])[0], stamp))
+
+    def counters(self) -> dict[str, float]:
+        return {"commands": self.commands}
+
+
+def main() -> None:
+    raise SystemExit(run(FakeArmNode))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,234 @@
+"""sm-robot: the robot bridge. It takes the simulator's place in the graph for a real arm.
+
+A thin shell around :class:`sm_sim.robot.Pairer`. It reads the robot config (``config`` parameter,
+a YAML file; README "Connect your arm"), subscribes best effort (which matches reliable and
+best-effort publishers) to the arm's command topic (to know each target), its joint states, its
+sensation and, optionally, a ground-truth ``PointStamped``; and publishes:
+
+* latched: the world description (joint names, limits, sensation kind and size, the command topic
+  and type for the explorer) and the probe grid (a regular grid inside the joint limits; with ground
+  truth, the held-out visited states and, on the ground-truth topic, their positions);
+* ``/sm/transitions``: commands 2k and 2k+1 paired exactly as the simulator does;
+* ``/sm/simulator/status``: the same flow-control counters as the simulator (``messages`` =
+  commands finished, settled or failed), plus every discard and rejection by reason.
+
+It never commands the arm itself. A silent sensor gets a warning, and a notice when it is back.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float32MultiArray, String
+
+from sm_msgs_py import codecs, topics
+from sm_msgs_py.errors import ContractError
+from sm_msgs_py.node import SmNode, run
+
+from sm_sim.nodes import robot_io
+from sm_sim.robot import Pairer, RobotConfig, RobotConfigError, load_robot_config
+
+
+def robot_world_description(cfg: RobotConfig) -> codecs.WorldDescription:
+    """What the agent may know of the arm: joints, limits, sensation, and where to command it."""
+    return codecs.WorldDescription(
+        world=f"robot:{cfg.name}", joint_names=cfg.joint_names, motor_low=tuple(float(x) for x in cfg.low),
+        motor_high=tuple(float(x) for x in cfg.high), sensation_kind=cfg.sensation_kind,
+        sensation_size=cfg.sensation_size, exploration="robot",
+        parameters={"command": {"topic": cfg.command_topic, "type": cfg.command_type,
+                                "time_from_start": cfg.time_from_start},
+                    "ground_truth": cfg.ground_truth is not None})
+
+
+class HeldOut:
+    """Visited states held out of training, with their true positions: the evaluator's probe set."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.motor: list[np.ndarray] = []
+        self.position: list[np.ndarray] = []
+
+    @property
+    def full(self) -> bool:
+        return len(self.motor) >= self.size
+
+    def take(self, t) -> bool:
+        """Keep transition ``t``'s two states; True when it is held out (not trained on)."""
+        if self.full:
+            return False
+        self.motor += [t.m_t, t.m_t1]
+        self.position += [t.p_t, t.p_t1]
+        return True
+
+
+class RobotBridgeNode(SmNode):
+    def __init__(self) -> None:
+        super().__init__("sm_robot")
+        path = str(self.param("config", "", "robot config YAML file (README, 'Connect your arm')"))
+        flush = float(self.param("flush_period", 0.2, "seconds after which a partial transition batch is published"))
+        try:
+            if not path:
+                raise RobotConfigError("config", path, "the robot bridge needs a robot config file")
+            self.cfg = cfg = load_robot_config(path)
+        except RobotConfigError as exc:
+            self.get_logger().fatal(str(exc))
+            raise
+        self.pairer = Pairer(cfg)
+        self.held_out = HeldOut(cfg.ground_truth.held_out) if cfg.ground_truth else None
+        self.published = 0
+        self.held_transitions = 0
+        self._rows: list = []
+        self._status_at = 0.0
+        self._done_reported = -1
+        self._silent = False
+        self._last_warn: dict[str, float] = {}
+
+        latched = topics.LATCHED_QOS
+        self.pub_world = self.create_publisher(String, topics.WORLD_DESCRIPTION.name, latched)
+        self.pub_probe_m = self.create_publisher(Float32MultiArray, topics.PROBE_MOTOR.name, latched)
+        self.pub_probe_p = self.create_publisher(Float32MultiArray, topics.PROBE_POSITION.name, latched)
+        self.pub_transitions = self.create_publisher(Float32MultiArray, topics.TRANSITIONS.name, topics.STREAM_QOS)
+        self.pub_status = self.create_publisher(DiagnosticArray, topics.SIMULATOR_STATUS.name,
+                                                topics.SIMULATOR_STATUS.qos)
+        self.pub_world.publish(codecs.encode_world_description(robot_world_description(cfg)))
+        if self.held_out is None:
+            self.pub_probe_m.publish(codecs.encode_matrix(cfg.probe_grid(), "probe", "motor"))
+
+        raw = topics.RAW_SUBSCRIPTION_QOS
+        self.create_subscription(robot_io.command_class(cfg.command_type), cfg.command_topic,
+                                 self.guarded(cfg.command_topic, self.on_command), raw)
+        self.create_subscription(JointState, cfg.joint_state_topic,
+                                 self.guarded(cfg.joint_state_topic, self.on_joint_state), raw)
+        self.create_subscription(robot_io.sensation_class(cfg.sensation_type), cfg.sensation_topic,
+                                 self.guarded(cfg.sensation_topic, self.on_sensation), raw)
+        if cfg.ground_truth:
+            self.create_subscription(PointStamped, cfg.ground_truth.topic,
+                                     self.guarded(cfg.ground_truth.topic, self.on_ground_truth), raw)
+        self.create_timer(0.005, self.on_tick)
+        self.create_timer(float(flush), self.flush)
+        self.create_timer(0.1, lambda: self._publish_status(force=True))
+        self.get_logger().info(
+            f"robot {cfg.name!r}: joints {list(cfg.joint_names)} in [{cfg.low.tolist()}, {cfg.high.tolist()}], "
+            f"commands on {cfg.command_topic} ({cfg.command_type}), joint states {cfg.joint_state_topic}, "
+            f"sensation {cfg.sensation_topic} ({cfg.sensation_type}[{cfg.sensation_size}]), ground truth "
+            f"{cfg.ground_truth.topic if cfg.ground_truth else 'none (Q unavailable)'}")
+
+    # ------------------------------------------------------------------ inputs
+    def _warn(self, key: str, text: str, period: float = 2.0) -> None:
+        now = time.monotonic()
+        if now - self._last_warn.get(key, -1e9) >= period:
+            self._last_warn[key] = now
+            self.get_logger().warning(text)
+
+    def on_command(self, msg) -> None:
+        target, _ = robot_io.decode_command(msg, self.cfg.joint_names)
+        out = (target < self.cfg.low) | (target > self.cfg.high)
+        if out.any():
+            i = int(np.flatnonzero(out)[0])
+            raise ContractError(f"command[{self.cfg.joint_names[i]}]", float(target[i]),
+                                f"outside the configured limits [{self.cfg.low[i]}, {self.cfg.high[i]}]")
+        self.pairer.command(target, self.now_ns())
+        self._after()
+
+    def on_joint_state(self, msg: JointState) -> None:
+        names, pos, vel, stamp = robot_io.joint_state_values(msg)
+        reason = self.pairer.joint_state(names, pos, vel, stamp, self.now_ns())
+        if reason:
+            self._warn(reason, f"joint state rejected ({reason}, {self.pairer.rejected[reason]} so far): "
+                               f"name={names} position={pos.tolist()} stamp={stamp}")
+        self._after()
+
+    def on_sensation(self, msg) -> None:
+        values, stamp, why = robot_io.sensation_values(msg, self.cfg)
+        if self._silent:
+            self._silent = False
+            self.get_logger().info(f"sensation on {self.cfg.sensation_topic} is back")
+        reason = self.pairer.sensation(values, stamp, self.now_ns())
+        if reason:
+            self._warn(reason, f"sensation rejected ({reason}, {self.pairer.rejected[reason]} so far): "
+                               f"{why or 'stamp ' + str(stamp)}")
+        self._after()
+
+    def on_ground_truth(self, msg: PointStamped) -> None:
+        point, stamp = robot_io.point_values(msg)
+        self.pairer.ground_truth(point, stamp, self.now_ns())
+        self._after()
+
+    def on_tick(self) -> None:
+        now = self.now_ns()
+        self.pairer.tick(now)
+        last = self.pairer.last_sensation_arrival_ns
+        silent_for = (now - last) * 1e-9 if last is not None else None
+        if silent_for is not None and silent_for > self.cfg.silent_warning and not self._silent:
+            self._silent = True
+            self.get_logger().warning(f"no sensation on {self.cfg.sensation_topic} for {silent_for:.1f}s "
+                                      f"(sensation_missing so far: {self.pairer.failures['sensation_missing']})")
+        self._after()
+
+    # ------------------------------------------------------------------ outputs
+    def _after(self) -> None:
+        self.pairer.finished.clear()
+        for t in self.pairer.pop_transitions():
+            if self.held_out is not None:
+                if t.p_t is None or t.p_t1 is None:
+                    continue
+                if self.held_out.take(t):
+                    self.held_transitions += 1
+                    if self.held_out.full:
+                        self._publish_held_out()
+                    continue
+            self._rows.append(t)
+        if len(self._rows) >= self.cfg.transitions_per_message:
+            self.flush()
+        done = self.pairer.samples_done
+        if done != self._done_reported:  # a command finished: tell the explorer at once
+            self._done_reported = done
+            self._publish_status(force=True)
+
+    def _publish_held_out(self) -> None:
+        m = np.stack(self.held_out.motor).astype(np.float32)
+        p = np.stack(self.held_out.position).astype(np.float32)
+        self.pub_probe_m.publish(codecs.encode_matrix(m, "probe", "motor"))
+        self.pub_probe_p.publish(codecs.encode_matrix(p, "probe", "position"))
+        self.get_logger().info(f"{len(m)} visited states held out of training as the probe set (with ground truth)")
+
+    def flush(self) -> None:
+        while self._rows:
+            chunk, self._rows = self._rows[: self.cfg.transitions_per_message], self._rows[self.cfg.transitions_per_message:]
+            stack = lambda name: np.stack([getattr(t, name) for t in chunk])  # noqa: E731
+            self.pub_transitions.publish(codecs.encode_transitions(stack("m_t"), stack("s_t"), stack("m_t1"),
+                                                                   stack("s_t1")))
+            self.published += len(chunk)
+
+    def close(self) -> None:
+        self.flush()
+        c = self.counters()
+        self.get_logger().info("final counters: " + ", ".join(f"{k}={int(v)}" for k, v in c.items() if v))
+
+    def counters(self) -> dict[str, float]:
+        c = self.pairer.counters()
+        done = c["samples_done"]
+        return {"messages": done, "commands": done, "received_commands": c["commands"],
+                "attempted": c["attempted"], "valid": c["valid"] - self.held_transitions,
+                "discarded": c["discarded"], "held_out": self.held_transitions,
+                "published": self.published, **{k: v for k, v in c.items() if k not in ("commands", "attempted",
+                                                                                        "valid", "discarded")}}
+
+    def _publish_status(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._status_at < 0.02:
+            return
+        self._status_at = now
+        self.pub_status.publish(codecs.encode_metrics({"rejected": self.rejections.total, **self.counters()},
+                                                      self.get_name()))
+
+
+def main() -> None:
+    raise SystemExit(run(RobotBridgeNode))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,149 @@
+"""A real arm's raw messages as plain values, and back (the ROS side of :mod:`sm_sim.robot`).
+
+Used by the bridge (``sm-robot``), the explorer's robot mode, ``sm-fake-arm`` and the robot replay,
+so the live graph and the offline pairing read the same messages the same way.
+"""
+from __future__ import annotations
+
+import array
+import math
+from typing import Any, Optional, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import PointStamped
+from sensor_msgs.msg import Image, JointState, LaserScan
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from sm_msgs_py.codecs import stamp_from_ns, stamp_to_ns
+from sm_msgs_py.errors import ContractError
+
+from sm_sim.robot import RobotConfig, clean_ranges, image_sensation
+
+COMMAND_CLASSES = {"trajectory": JointTrajectory, "forward": Float64MultiArray}
+SENSATION_CLASSES = {"LaserScan": LaserScan, "Image": Image}
+
+
+def command_class(command_type: str) -> type:
+    return COMMAND_CLASSES[command_type]
+
+
+def sensation_class(sensation_type: str) -> type:
+    return SENSATION_CLASSES[sensation_type]
+
+
+# ------------------------------------------------------------------ commands
+def encode_command(positions: Sequence[float], joint_names: Sequence[str], command_type: str,
+                   time_from_start: float = 1.0, stamp_ns: int = 0) -> Any:
+    """JointTrajectory with one point (``time_from_start`` set) or Float64MultiArray (joint order)."""
+    pos = [float(x) for x in positions]
+    if len(pos) != len(joint_names) or not all(math.isfinite(x) for x in pos):
+        raise ContractError("positions", pos, f"expected {len(joint_names)} finite joint positions")
+    if command_type == "forward":
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label="joints", size=len(pos), stride=len(pos))]
+        msg.data = array.array("d", pos)
+        return msg
+    msg = JointTrajectory()
+    if stamp_ns:
+        msg.header.stamp = stamp_from_ns(stamp_ns)
+    msg.joint_names = list(joint_names)
+    ns = int(round(time_from_start * 1e9))
+    msg.points = [JointTrajectoryPoint(positions=array.array("d", pos),
+                                       time_from_start=Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000))]
+    return msg
+
+
+def decode_command(msg: Any, joint_names: Sequence[str]) -> tuple[np.ndarray, Optional[float]]:
+    """Target positions in ``joint_names`` order and the trajectory's duration (None for forward
+    commands). A trajectory's joints may come in any order; its last point is the target."""
+    if isinstance(msg, Float64MultiArray):
+        v = np.array(msg.data, dtype=np.float64)
+        if v.size != len(joint_names):
+            raise ContractError("data", f"{v.size} values", f"expected {len(joint_names)} (joints {list(joint_names)})")
+        if not np.all(np.isfinite(v)):
+            raise ContractError("data", v.tolist(), "non-finite position")
+        return v, None
+    if not isinstance(msg, JointTrajectory):
+        raise ContractError("msg", type(msg).__name__, "expected JointTrajectory or Float64MultiArray")
+    if not msg.points:
+        raise ContractError("points", [], "a trajectory needs at least one point")
+    names = list(msg.joint_names)
+    point = msg.points[-1]
+    pos = np.array(point.positions, dtype=np.float64)
+    if pos.size != len(names):
+        raise ContractError("points[-1].positions", f"{pos.size} values", f"for {len(names)} joint names")
+    index = {n: i for i, n in enumerate(names)}
+    missing = [n for n in joint_names if n not in index]
+    if missing:
+        raise ContractError("joint_names", names, f"missing {missing}")
+    v = pos[[index[n] for n in joint_names]]
+    if not np.all(np.isfinite(v)):
+        raise ContractError("points[-1].positions", v.tolist(), "non-finite position")
+    d = point.time_from_start
+    return v, d.sec + d.nanosec * 1e-9
+
+
+# ------------------------------------------------------------------ joint states, sensations
+def joint_state_values(msg: JointState) -> tuple[list[str], np.ndarray, np.ndarray, int]:
+    return (list(msg.name), np.array(msg.position, dtype=np.float64), np.array(msg.velocity, dtype=np.float64),
+            stamp_to_ns(msg.header.stamp))
+
+
+def encode_joint_state(names: Sequence[str], positions: Sequence[float], velocities: Sequence[float],
+                       stamp_ns: int) -> JointState:
+    msg = JointState()
+    msg.header.stamp = stamp_from_ns(stamp_ns)
+    msg.name = list(names)
+    msg.position = array.array("d", [float(x) for x in positions])
+    msg.velocity = array.array("d", [float(x) for x in velocities])
+    return msg
+
+
+def sensation_values(msg: Any, cfg: RobotConfig) -> tuple[Optional[np.ndarray], int, str]:
+    """(float32 sensation or None, header stamp, why it is unusable or "")."""
+    stamp = stamp_to_ns(msg.header.stamp)
+    try:
+        if isinstance(msg, LaserScan):
+            v = clean_ranges(np.frombuffer(msg.ranges, dtype=np.float32) if isinstance(msg.ranges, array.array)
+                             else msg.ranges, msg.range_max, cfg.no_return)
+        elif isinstance(msg, Image):
+            v = image_sensation(msg.height, msg.width, msg.encoding, msg.step, bytes(msg.data), msg.is_bigendian)
+        else:
+            return None, stamp, f"msg={type(msg).__name__}: expected LaserScan or Image"
+    except ValueError as exc:
+        return None, stamp, str(exc)
+    if v.size != cfg.sensation_size:
+        return None, stamp, f"sensation of {v.size} values: the config says sensation.size={cfg.sensation_size}"
+    if not np.all(np.isfinite(v)):
+        return None, stamp, f"{int((~np.isfinite(v)).sum())} NaN reading(s)"
+    return v, stamp, ""
+
+
+def encode_scan(ranges: Sequence[float], stamp_ns: int, range_max: float, frame_id: str = "laser") -> LaserScan:
+    r = np.asarray(ranges, dtype=np.float32)
+    msg = LaserScan()
+    msg.header.stamp = stamp_from_ns(stamp_ns)
+    msg.header.frame_id = frame_id
+    n = r.size
+    msg.angle_min = 0.0
+    msg.angle_increment = float(np.float32(2 * math.pi / n))
+    msg.angle_max = float(np.float32(2 * math.pi * (n - 1) / n))
+    msg.range_min = 0.0
+    msg.range_max = float(np.float32(range_max))
+    msg.ranges = array.array("f", r.tobytes())
+    return msg
+
+
+def encode_point(p: Sequence[float], stamp_ns: int, frame_id: str = "base") -> PointStamped:
+    msg = PointStamped()
+    msg.header.stamp = stamp_from_ns(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.point.x, msg.point.y = float(p[0]), float(p[1])
+    msg.point.z = float(p[2]) if len(p) > 2 else 0.0
+    return msg
+
+
+def point_values(msg: PointStamped) -> tuple[np.ndarray, int]:
+    return np.array([msg.point.x, msg.point.y, msg.point.z]), stamp_to_ns(msg.header.stamp)
