@@ -157,6 +157,9 @@ RAW_SUBSCRIPTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
 # What a ros2_control controller subscribes with (rclcpp SystemDefaultsQoS: reliable, depth 10).
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
+# Ground truth that changes rarely (a scene translation): every change kept for late joiners.
+HISTORY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 ROBOT_JOINT_STATES = "/joint_states"
 ROBOT_SCAN = "/scan"
 ROBOT_TIP = "/tip_position"                 # ground truth: the fake arm's sensor position (PointStamped)

@@ -7,6 +7,10 @@ per evaluation. With ``publish_visualization`` (default on) each evaluation is a
 like its metrics message: the probe grid's h as a PointCloud2 coloured by p (frame sm_encoding, or
 sm_encoding_pca for the first three principal components when dim_H > 3), and the paper's Fig. 4
 projection panel (p, h affinely projected into P, a line between them) as a MarkerArray in sm_position.
+
+Without ground truth (a real arm whose config names no position source: ``ground_truth`` false),
+it still publishes each step's loss, with ``Q_available`` 0 and Q_p, Q_h NaN, and says once that
+Q is unavailable; it never invents a value.
 """
 from __future__ import annotations
 
@@ -31,6 +35,8 @@ class EvaluatorNode(SmNode):
         super().__init__("sm_evaluator")
         self.log_every = int(self.param("log_every", 1, "log one summary line every N evaluations", low=1,
                                         on_change=lambda v: setattr(self, "log_every", int(v))))
+        self.ground_truth = bool(self.param("ground_truth", True, "probe positions will come (false: a robot "
+                                            "without a ground-truth source; loss only, Q unavailable)"))
         self.positions: np.ndarray | None = None
         self.status: dict[str, float] = {}
         self.evaluations = 0
@@ -60,6 +66,9 @@ class EvaluatorNode(SmNode):
 
     def on_status(self, msg: DiagnosticArray) -> None:
         self.status = codecs.decode_metrics(msg, required=("step", "loss"))
+        if not self.ground_truth:
+            self._loss_only()
+            return
         if self.pending is not None and self.positions is not None and self._fresh_status():
             h, self.pending = self.pending, None
             self._evaluate(h)
@@ -71,10 +80,27 @@ class EvaluatorNode(SmNode):
 
     def on_encoding(self, msg: Float32MultiArray) -> None:
         h = codecs.decode_matrix(msg, "probe", "encoding").astype(np.float64)
+        if not self.ground_truth:
+            return  # the loss goes out with each status
         if self.positions is None or not self._fresh_status():
             self.pending = h  # evaluate once the ground truth and this step's status are here
             return
         self._evaluate(h)
+
+    def _loss_only(self) -> None:
+        step = int(self.status.get("step", -1))
+        if step == self.last_step:
+            return
+        self.last_step = step
+        values = {"step": step, "loss": float(self.status.get("loss", math.nan)), "Q_p": math.nan, "Q_h": math.nan,
+                  "Q_available": 0}
+        self.pub_metrics.publish(codecs.encode_metrics(values, self.get_name(), stamp_ns=self.now_ns()))
+        if self.evaluations == 0:
+            self.get_logger().warning("Q_p and Q_h unavailable: no ground truth (the robot config names no "
+                                      "position source); publishing the loss only")
+        self.evaluations += 1
+        if self.evaluations % max(self.log_every, 1) == 0:
+            self.get_logger().info(f"step {step:>8d}  loss {values['loss']:.4g}  Q unavailable")
 
     def _evaluate(self, h: np.ndarray) -> None:
         if h.shape[0] != self.positions.shape[0]:
@@ -84,7 +110,7 @@ class EvaluatorNode(SmNode):
         step = int(self.status.get("step", -1))
         loss = float(self.status.get("loss", math.nan))
         self.last_step = step
-        values = {"step": step, "loss": loss, "Q_p": float(q["Q_p"]), "Q_h": float(q["Q_h"])}
+        values = {"step": step, "loss": loss, "Q_p": float(q["Q_p"]), "Q_h": float(q["Q_h"]), "Q_available": 1}
         stamp = self.now_ns()
         self.pub_metrics.publish(codecs.encode_metrics(values, self.get_name(), stamp_ns=stamp))
         if self.visualize:

@@ -44,13 +44,14 @@ class FakeArmNode(SmNode):
         range_max = float(p("range_max", 0.0, "readings at or beyond this are inf (0: the room diagonal)"))
         self.publish_tip = bool(p("publish_tip", True, f"publish the sensor position on {topics.ROBOT_TIP}"))
         self.publish_scene = bool(p("publish_scene", True, f"publish scene translations on {topics.ROBOT_SCENE}"))
+        amplitude = float(p("translation_amplitude", 12.0, "side of the square the scene translations are drawn in"))
         extra = str(p("extra_joint", "gripper_joint", "an extra joint in /joint_states ('' = none)"))
         for name, value in (("joint_state_rate", js_rate), ("scan_rate", scan_rate), ("move_time", self.move_time + 1),
                             ("noise", self.noise + 1)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"parameter {name}={value}: must be positive")
         try:
-            self.world = make_world("arm", seed)
+            self.world = make_world("arm", seed, translation_amplitude=amplitude)
             self.scene = SceneSchedule(self.world, scene, seed, block_size=block)
         except SimConfigError as exc:
             self.get_logger().fatal(str(exc))
@@ -71,7 +72,7 @@ class FakeArmNode(SmNode):
         self.pub_js = self.create_publisher(JointState, topics.ROBOT_JOINT_STATES, topics.COMMAND_QOS)
         self.pub_scan = self.create_publisher(LaserScan, topics.ROBOT_SCAN, topics.SENSOR_QOS)
         self.pub_tip = self.create_publisher(PointStamped, topics.ROBOT_TIP, topics.SENSOR_QOS)
-        self.pub_scene = self.create_publisher(PointStamped, topics.ROBOT_SCENE, topics.STREAM_QOS)
+        self.pub_scene = self.create_publisher(PointStamped, topics.ROBOT_SCENE, topics.HISTORY_QOS)
         self.traj_topic = topics.controller_topic(controller, "trajectory")
         self.fwd_topic = topics.controller_topic(controller, "forward")
         self.create_subscription(JointTrajectory, self.traj_topic, self.guarded(self.traj_topic, self.on_command),

@@ -35,10 +35,14 @@ NODE_MODULES = {
     "evaluator": "sm_learner.nodes.evaluator",
     "explorer": "sm_sim.nodes.explorer",
     "foxglove": "sm_learner.nodes.foxglove_relay",
+    "robot": "sm_sim.nodes.robot",
+    "fake_arm": "sm_sim.nodes.fake_arm",
 }
-START_ORDER = ("recorder", "foxglove", "simulator", "learner", "evaluator", "explorer")
+START_ORDER = ("recorder", "foxglove", "fake_arm", "simulator", "robot", "learner", "evaluator", "explorer")
 NODE_NAMES = {"recorder": "sm_recorder", "simulator": "sm_simulator", "learner": "sm_learner",
-              "evaluator": "sm_evaluator", "explorer": "sm_explorer", "foxglove": "sm_foxglove"}
+              "evaluator": "sm_evaluator", "explorer": "sm_explorer", "foxglove": "sm_foxglove",
+              "robot": "sm_robot", "fake_arm": "sm_fake_arm"}
+ROBOT_NODES = ["recorder", "robot", "learner", "evaluator", "explorer"]
 DEFAULT_CONFIG = Path(__file__).with_name("launch_default.yaml")
 REPO_BAGS = Path.cwd() / "bags"
 
@@ -92,6 +96,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--ready-timeout", type=float, default=120.0,
                     help="seconds to wait for the nodes' subscriptions before the explorer starts")
     ap.add_argument("--status-period", type=float, default=2.0, help="seconds between progress lines")
+    ap.add_argument("--robot", metavar="FILE",
+                    help="robot config YAML (README, 'Connect your arm'): start recorder, robot bridge, learner, "
+                         "evaluator and explorer for a real arm instead of the simulator")
+    ap.add_argument("--dry-run", action="store_true",
+                    help="with --robot: the explorer prints its commands and sends nothing to the arm")
     add_foxglove_args(ap)
     return ap.parse_args(argv)
 
@@ -111,9 +120,43 @@ def apply_foxglove(args: argparse.Namespace, config: dict[str, Any]) -> None:
         config["parameters"].setdefault("foxglove", {})["port"] = int(args.foxglove_port)
 
 
+def resolve_robot(config: dict[str, Any], args: argparse.Namespace) -> None:
+    """--robot FILE: the bridge replaces the simulator; the config's raw topics are recorded too."""
+    from sm_sim.robot import RobotConfigError, load_robot_config
+    if not args.robot:
+        if args.dry_run:
+            raise SystemExit("--dry-run needs --robot FILE")
+        return
+    try:
+        cfg = load_robot_config(args.robot)
+    except RobotConfigError as exc:
+        raise SystemExit(f"--robot {args.robot}: {exc}") from None
+    config["robot"] = str(Path(args.robot).resolve())
+    config["world"] = f"robot-{cfg.name}"
+    config["exploration"] = "robot"
+    if not args.nodes:
+        config["nodes"] = list(ROBOT_NODES)
+    if "simulator" in config["nodes"]:
+        raise SystemExit("--robot: the robot bridge takes the simulator's place; drop 'simulator' from --nodes")
+    params = config["parameters"]
+    params.setdefault("robot", {}).setdefault("config", config["robot"])
+    params.setdefault("evaluator", {}).setdefault("ground_truth", cfg.ground_truth is not None)
+    if args.dry_run:
+        params.setdefault("explorer", {})["dry_run"] = True
+    if "fake_arm" in config["nodes"]:
+        params["explorer"].setdefault("command_subscribers", 2)
+    raw = [cfg.command_topic, cfg.joint_state_topic, cfg.sensation_topic]
+    if cfg.ground_truth:
+        raw.append(cfg.ground_truth.topic)
+    config["robot_topics"] = raw
+    config["ground_truth"] = cfg.ground_truth is not None
+
+
 def resolve(args: argparse.Namespace) -> dict[str, Any]:
     """The run's full config: defaults < --config < flags. Recorded in summary.json."""
     config = load_config(args.config)
+    if args.robot and (args.world or args.exploration):
+        raise SystemExit("--robot: --world and --exploration belong to the simulator")
     for key in ("world", "exploration", "seed", "transitions", "steps"):
         value = getattr(args, key)
         if value is not None:
@@ -122,6 +165,7 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
         config["nodes"] = [n.strip() for n in args.nodes.split(",") if n.strip()]
     config["remote_nodes"] = [n.strip() for n in args.wait_for.split(",") if n.strip()]
     apply_foxglove(args, config)
+    resolve_robot(config, args)
     for flag, names in (("--nodes", config["nodes"]), ("--wait-for", config["remote_nodes"])):
         unknown = [n for n in names if n not in NODE_MODULES]
         if unknown:
@@ -224,6 +268,12 @@ def node_parameters(config: dict[str, Any], run_dir: Path) -> dict[str, dict[str
     params = {name: {**derived.get(name, {}), **(config["parameters"].get(name) or {})} for name in NODE_MODULES}
     params["learner"].setdefault("checkpoint", str(run_dir / "checkpoint.pt"))
     params["recorder"].setdefault("output", str(run_dir))  # the run folder is the rosbag2 bag folder
+    if config.get("robot_topics"):  # a robot session's bag also holds the arm's own streams (sm-replay --robot)
+        from sm_msgs_py import topics
+        params["recorder"].setdefault("topics", [t.name for t in topics.ALL_TOPICS] + config["robot_topics"]
+                                      + ([topics.ROBOT_SCENE] if "fake_arm" in config["nodes"] else []))
+    if "fake_arm" in params:
+        params["fake_arm"].setdefault("seed", seed)
     return params
 
 
@@ -304,7 +354,7 @@ def stop_all(procs: list[Proc], grace: float = 15.0) -> None:
     """SIGINT the nodes stage by stage, upstream first (the explorer, then the simulator, which
     publishes its last partial batch, then learner and evaluator, the recorder last, so it keeps
     the final messages); SIGKILL any that outlive ``grace``."""
-    stages = (("explorer",), ("simulator",), ("learner", "evaluator"), ("recorder", "foxglove"))
+    stages = (("explorer",), ("simulator", "robot"), ("fake_arm", "learner", "evaluator"), ("recorder", "foxglove"))
     for stage in stages:
         group = [p for p in procs if p.name in stage and p.popen.poll() is None]
         for p in group:
@@ -390,7 +440,8 @@ def readiness(nodes: list[str]) -> dict[str, int]:
     add(topics.TRANSITIONS.name, "learner", "recorder")
     add(topics.ENCODING.name, "evaluator", "recorder")
     add(topics.LEARNER_STATUS.name, "evaluator", "recorder")
-    add(topics.SENSATION.name, "recorder")
+    if "simulator" in nodes:  # the robot bridge publishes no sm/sensation (the arm's own topic is recorded)
+        add(topics.SENSATION.name, "recorder")
     for topic in _observed_topics() & set(need):  # the launcher's own observer subscribes there too
         need[topic] += 1
     return need
@@ -400,8 +451,18 @@ def _fmt(x: float | None, spec: str = ".4f") -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
 
 
+def source_counters(obs: Observed) -> dict[str, float]:
+    """The transition source's counters: the simulator's, or the robot bridge's."""
+    return obs.diagnostics.get("sm_simulator") or obs.diagnostics.get("sm_robot") or {}
+
+
+def q_unavailable(config: dict[str, Any]) -> bool:
+    """A robot without a ground-truth source: the evaluator cannot compute Q_p, Q_h."""
+    return bool(config.get("robot")) and not config.get("ground_truth")
+
+
 def progress_line(config: dict[str, Any], obs: Observed, elapsed: float) -> str:
-    sim = obs.diagnostics.get("sm_simulator", {})
+    sim = source_counters(obs)
     last = obs.metrics[-1] if obs.metrics else {}
     return (f"[sm-launch] {elapsed:6.0f}s  transitions {int(sim.get('valid', 0))}/{config['transitions']}"
             f" (discarded {int(sim.get('discarded', 0))})  step {int(obs.learner.get('step', 0))}/{config['steps']}"
@@ -439,7 +500,7 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
             bag_info.update(indexed=s.get("indexed"), message_counts=s.get("message_counts"))
         except Exception as exc:
             bag_info["error"] = str(exc)
-    sim = obs.diagnostics.get("sm_simulator", {})
+    sim = source_counters(obs)
     rejected = {name: int(v.get("rejected", 0)) for name, v in obs.diagnostics.items()}
     final = dict(obs.metrics[-1]) if obs.metrics else {}
     checkpoint_param = str(config["_params"]["learner"].get("checkpoint") or "")
@@ -463,8 +524,21 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
                   "metrics": str(metrics_csv), "plots": plots, "logs": {p.name: str(p.log) for p in procs}},
         "bag": bag_info,
     }
+    if config.get("robot"):
+        summary["robot"] = robot_summary(config, sim)
+        if q_unavailable(config):
+            summary["final"]["Q"] = "unavailable: the robot config names no ground-truth source"
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     return summary
+
+
+def robot_summary(config: dict[str, Any], sim: dict[str, float]) -> dict[str, Any]:
+    """The bridge's accounting: commands, samples, discarded pairs and rejected messages by reason."""
+    by = lambda prefix: {k[len(prefix):]: int(v) for k, v in sim.items() if k.startswith(prefix) and v}  # noqa: E731
+    return {"config": config["robot"], "ground_truth": bool(config.get("ground_truth")),
+            "commands": int(sim.get("received_commands", 0)), "samples_ok": int(sim.get("samples_ok", 0)),
+            "held_out": int(sim.get("held_out", 0)), "discarded_by_reason": by("discarded."),
+            "failed_samples_by_reason": by("failed."), "rejected_messages_by_reason": by("rejected.")}
 
 
 # ---------------------------------------------------------------------- main
@@ -595,8 +669,10 @@ def main(argv: list[str] | None = None) -> int:
         status = "failed"
     summary = write_outputs(config, run_dir, obs, procs, status, failed, elapsed)
     f = summary["final"]
-    print(f"[sm-launch] {status}: step {f['step']}  loss {_fmt(f['loss'], '.4g')}  Q_p {_fmt(f['Q_p'])}"
-          f"  Q_h {_fmt(f['Q_h'])}  transitions {summary['transitions']['collected']}"
+    q_text = ("Q unavailable (no ground truth)" if q_unavailable(config)
+              else f"Q_p {_fmt(f['Q_p'])}  Q_h {_fmt(f['Q_h'])}")
+    print(f"[sm-launch] {status}: step {f['step']}  loss {_fmt(f['loss'], '.4g')}  {q_text}"
+          f"  transitions {summary['transitions']['collected']}"
           f"  (discarded {summary['transitions']['discarded']}, rejected {summary['transitions']['rejected']})")
     print(f"[sm-launch] run directory: {run_dir}")
     if failed:

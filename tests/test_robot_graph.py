@@ -1,0 +1,123 @@
+"""A real arm's path end to end: explorer -> sm-fake-arm -> sm-robot -> learner -> evaluator.
+
+Two small launcher runs, at the same time in two private ROS domains: an MMT-like scene and an
+MTM-like one. Every recorded transition's sensations must be the readings the fake arm produced at
+those motor states in its scene (no mis-pairing), the bridge's counts must add up, and Q_p on the
+held-out visited states must be lower under MMT than under MTM.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sm_msgs_py import codecs, ros_env, topics
+from sm_msgs_py.bag import BagReader
+from proc_util import REPO, reap
+
+from sm_sim import make_world
+
+pytestmark = pytest.mark.integration
+
+TRANSITIONS, STEPS, SEED, RANGE_MAX, HELD_OUT, AMPLITUDE = 300, 800, 0, 8.0, 100, 12.0
+CONFIG = f"""
+name: fake_arm
+joints: {{names: [joint1, joint2, joint3], low: [-3.1, -3.1, -3.1], high: [3.1, 3.1, 3.1]}}
+command: {{topic: /arm_controller/joint_trajectory, type: trajectory, time_from_start: 0.005}}
+sensation: {{topic: /scan, type: LaserScan, size: 10}}
+settle: {{position_tolerance: 0.01, velocity_threshold: 0.05, settle_time: 0.002, timeout: 1.0, sensation_timeout: 0.5}}
+ground_truth: {{topic: /tip_position, held_out: {HELD_OUT}}}
+transitions_per_message: 20
+"""
+
+
+def launch(run_dir, config, scene: str) -> subprocess.Popen:
+    env = ros_env.child_env(None)
+    env.pop("ROS_DOMAIN_ID", None)  # each launcher claims its own domain
+    run_dir.mkdir(parents=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "sm_sim.nodes.launch", "--robot", str(config), "--run-dir", str(run_dir),
+         "--nodes", "recorder,fake_arm,robot,learner,evaluator,explorer", "--seed", str(SEED),
+         "--transitions", str(TRANSITIONS), "--steps", str(STEPS), "--status-period", "10",
+         "-p", "learner.warmup=200", "-p", "learner.eval_every=200", "-p", f"fake_arm.scene={scene}",
+         "-p", "fake_arm.block_size=10", "-p", "fake_arm.joint_state_rate=200.0", "-p", "fake_arm.scan_rate=200.0",
+         "-p", f"fake_arm.range_max={RANGE_MAX}", "-p", f"fake_arm.translation_amplitude={AMPLITUDE}"],
+        cwd=REPO, env=env, stdout=open(run_dir / "launch.log", "wb"), stderr=subprocess.STDOUT,
+        start_new_session=True)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("robot_graph")
+    config = base / "robot.yaml"
+    config.write_text(CONFIG)
+    procs = {scene: launch(base / scene, config, scene) for scene in ("MMT", "MTM")}
+    try:
+        for scene, p in procs.items():
+            rc = p.wait(timeout=400)
+            assert rc == 0, (base / scene / "launch.log").read_text()[-3000:]
+    finally:
+        reap(list(procs.values()))
+    return {scene: (base / scene, json.loads((base / scene / "summary.json").read_text())) for scene in procs}
+
+
+def recorded(run_dir):
+    rows, scenes, commands = [], [], 0
+    reader = BagReader(run_dir / "run.mcap")
+    for m in reader.messages(topics=[topics.TRANSITIONS.name, topics.ROBOT_SCENE, "/arm_controller/joint_trajectory"]):
+        if m.topic == topics.TRANSITIONS.name:
+            rows.append(codecs.decode_transitions(m.message, 3, 10))
+        elif m.topic == topics.ROBOT_SCENE:
+            scenes.append([m.message.point.x, m.message.point.y])
+        else:
+            commands += 1
+    assert not reader.damaged
+    cat = lambda f: np.concatenate([getattr(r, f) for r in rows])  # noqa: E731
+    return {f: cat(f) for f in ("m_t", "s_t", "m_t1", "s_t1")}, np.array(scenes), commands
+
+
+def readings(world, m: np.ndarray, scenes: np.ndarray) -> np.ndarray:
+    """(rows, scenes, rays): what the fake arm's scan reads at each motor state in each scene
+    (inf at or beyond its range_max, which the bridge turns into range_max); NaN where invalid."""
+    n, k = len(m), len(scenes)
+    s, valid = world.sense(np.repeat(m.astype(np.float64), k, axis=0), np.tile(scenes, (n, 1)))
+    s = np.where(valid[:, None], np.minimum(s, RANGE_MAX), np.nan)
+    return s.reshape(n, k, -1)
+
+
+def test_every_transition_is_what_the_arm_sensed_there(runs):
+    world = make_world("arm", SEED, translation_amplitude=AMPLITUDE)
+    for scene, (run_dir, summary) in runs.items():
+        t, scenes, commands = recorded(run_dir)
+        assert len(t["m_t"]) == TRANSITIONS == summary["transitions"]["collected"]
+        assert len(scenes) >= 2 and commands == summary["robot"]["commands"]
+        rows = np.arange(TRANSITIONS) if scene == "MMT" else np.arange(0, TRANSITIONS, 6)
+        first = np.abs(readings(world, t["m_t"][rows], scenes) - t["s_t"][rows, None]).max(axis=2) < 1e-3
+        second = np.abs(readings(world, t["m_t1"][rows], scenes) - t["s_t1"][rows, None]).max(axis=2) < 1e-3
+        assert first.any(axis=1).all() and second.any(axis=1).all(), scene  # each half: read there, in some scene
+        if scene == "MMT":  # both halves in one scene, as in the simulator's MMT
+            assert (first & second).any(axis=1).all()
+        assert (t["s_t"] == RANGE_MAX).any(), "no inf reading was exercised"
+
+
+def test_counts_add_up(runs):
+    for scene, (_, s) in runs.items():
+        r = s["robot"]
+        assert s["status"] == "completed" and s["final"]["step"] == STEPS
+        assert s["transitions"]["received_by_learner"] == TRANSITIONS and s["transitions"]["rejected"] == 0
+        assert r["held_out"] == HELD_OUT // 2
+        attempted, discarded = s["transitions"]["attempted"], s["transitions"]["discarded"]
+        assert attempted == TRANSITIONS + r["held_out"] + discarded
+        assert sum(r["discarded_by_reason"].values()) == discarded
+        assert set(r["discarded_by_reason"]) <= {"invalid_reading"}, r  # the fake arm never times out here
+        assert r["commands"] == r["samples_ok"] + sum(r["failed_samples_by_reason"].values())
+        assert r["commands"] in (2 * attempted, 2 * attempted + 1)
+
+
+def test_mmt_scene_beats_mtm_scene(runs):
+    q = {scene: s["final"]["Q_p"] for scene, (_, s) in runs.items()}
+    assert all(v is not None and 0 < v < 1 for v in q.values()), q
+    assert q["MMT"] < 0.8 * q["MTM"], q
