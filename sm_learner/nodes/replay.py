@@ -298,12 +298,37 @@ def _stats(values: Sequence[float]) -> tuple[float, float]:
 
 
 # ------------------------------------------------------------------------------------ replay
+def load_robot_bags(bag_paths, robot_config) -> BagContents:
+    """``--robot FILE``: pair the bags' raw robot topics into transitions with the live bridge's core
+    (:mod:`sm_sim.nodes.robot_bag`), instead of reading recorded ``/sm/transitions``."""
+    from sm_sim.nodes.robot_bag import RobotBagError, pair_robot_bags
+    from sm_sim.robot import load_robot_config
+
+    cfg = load_robot_config(robot_config) if isinstance(robot_config, (str, os.PathLike)) else robot_config
+    try:
+        r = pair_robot_bags(bag_paths, cfg)
+    except RobotBagError as exc:
+        raise ReplayError(str(exc)) from None
+    for entry in r.skipped[:20]:
+        _warn(f"{entry['bag']}: {entry['topic']} message #{entry['index']} skipped: {entry['reason']}")
+    if not len(r.m_t):
+        raise ReplayError(f"no transition could be paired from {', '.join(map(str, bag_paths))}: "
+                          f"pairing counters {r.counters}")
+    bags = [{**b, "transitions_messages": 0, "transitions": 0, "skipped": 0, "world_description": None,
+             "probe": r.probe_position is not None, "lost": 0} for b in r.bags]
+    bags[0]["transitions"] = len(r.m_t)
+    bags[0]["pairing"] = r.counters
+    return BagContents(TransitionData(r.m_t, r.s_t, r.m_t1, r.s_t1), r.world, r.probe_motor, r.probe_position,
+                       "robot config", r.skipped, bags)
+
+
 def replay(bag_paths, out_dir, steps: int, seed: int = 0, dim_h: int = 3, activation: str = "selu",
            batch_size: int = 100, eval_every: int = 250, lr_decay_steps: int = 0, members: int = 1,
            device=None, resume: bool = False, progress: bool = True, plots: bool = True,
-           threads: Optional[int] = None) -> dict:
+           threads: Optional[int] = None, robot=None) -> dict:
     """Train offline on the bags' transitions; returns the summary also written to
-    ``out_dir/replay_summary.json``. See the module docstring and docs/replay.md."""
+    ``out_dir/replay_summary.json``. See the module docstring and docs/replay.md. With ``robot``
+    (a robot config file), the transitions are paired from the bags' raw robot topics."""
     for name, value, low in (("steps", steps, 1), ("members", members, 1), ("eval_every", eval_every, 1),
                              ("batch_size", batch_size, 1), ("dim_h", dim_h, 1), ("lr_decay_steps", lr_decay_steps, 0)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
@@ -313,7 +338,9 @@ def replay(bag_paths, out_dir, steps: int, seed: int = 0, dim_h: int = 3, activa
         import torch
         torch.set_num_threads(int(threads))
     t_start = time.time()
-    contents = load_bags(bag_paths)
+    if isinstance(bag_paths, (str, os.PathLike)):
+        bag_paths = [bag_paths]
+    contents = load_robot_bags(bag_paths, robot) if robot else load_bags(bag_paths)
     data = contents.data
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -506,6 +533,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt if it exists")
     p.add_argument("--no-plots", action="store_true", help="skip curves.png and projection.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar or status lines")
+    p.add_argument("--robot", metavar="FILE", help="robot config YAML: pair the bags' raw robot topics (command, "
+                   "joint states, sensation, optional ground truth) into transitions, as the live bridge does")
     return p
 
 
@@ -519,7 +548,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         s = replay(args.bags, args.out, args.steps, seed=args.seed, dim_h=args.dim_h, activation=args.activation,
                    batch_size=args.batch_size, eval_every=args.eval_every, lr_decay_steps=args.lr_decay_steps,
                    members=args.members, device=args.device, resume=args.resume, progress=not args.quiet,
-                   plots=not args.no_plots, threads=args.threads or None)
+                   plots=not args.no_plots, threads=args.threads or None, robot=args.robot)
     except (FileNotFoundError, ReplayError, CheckpointError, LearnerDataError, ContractError, ValueError) as exc:
         print(f"sm-replay: error: {exc}", file=sys.stderr)
         return 2

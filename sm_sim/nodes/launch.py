@@ -143,8 +143,9 @@ def resolve_robot(config: dict[str, Any], args: argparse.Namespace) -> None:
     params.setdefault("evaluator", {}).setdefault("ground_truth", cfg.ground_truth is not None)
     if args.dry_run:
         params.setdefault("explorer", {})["dry_run"] = True
-    if "fake_arm" in config["nodes"]:
-        params["explorer"].setdefault("command_subscribers", 2)
+    # the arm's controller and the bridge, and the recorder (which subscribes once the explorer's
+    # publisher shows up): no command goes out before all of them listen, so the bag holds every one
+    params.setdefault("explorer", {}).setdefault("command_subscribers", 2 + ("recorder" in config["nodes"]))
     raw = [cfg.command_topic, cfg.joint_state_topic, cfg.sensation_topic]
     if cfg.ground_truth:
         raw.append(cfg.ground_truth.topic)

@@ -29,39 +29,8 @@ from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import SmNode, run
 
 from sm_sim.nodes import robot_io
-from sm_sim.robot import Pairer, RobotConfig, RobotConfigError, load_robot_config
-
-
-def robot_world_description(cfg: RobotConfig) -> codecs.WorldDescription:
-    """What the agent may know of the arm: joints, limits, sensation, and where to command it."""
-    return codecs.WorldDescription(
-        world=f"robot:{cfg.name}", joint_names=cfg.joint_names, motor_low=tuple(float(x) for x in cfg.low),
-        motor_high=tuple(float(x) for x in cfg.high), sensation_kind=cfg.sensation_kind,
-        sensation_size=cfg.sensation_size, exploration="robot",
-        parameters={"command": {"topic": cfg.command_topic, "type": cfg.command_type,
-                                "time_from_start": cfg.time_from_start},
-                    "ground_truth": cfg.ground_truth is not None})
-
-
-class HeldOut:
-    """Visited states held out of training, with their true positions: the evaluator's probe set."""
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self.motor: list[np.ndarray] = []
-        self.position: list[np.ndarray] = []
-
-    @property
-    def full(self) -> bool:
-        return len(self.motor) >= self.size
-
-    def take(self, t) -> bool:
-        """Keep transition ``t``'s two states; True when it is held out (not trained on)."""
-        if self.full:
-            return False
-        self.motor += [t.m_t, t.m_t1]
-        self.position += [t.p_t, t.p_t1]
-        return True
+from sm_sim.nodes.robot_io import robot_world_description
+from sm_sim.robot import HeldOut, Pairer, RobotConfigError, load_robot_config
 
 
 class RobotBridgeNode(SmNode):

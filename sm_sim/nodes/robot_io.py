@@ -16,12 +16,14 @@ from sensor_msgs.msg import Image, JointState, LaserScan
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from sm_msgs_py import codecs
 from sm_msgs_py.codecs import stamp_from_ns, stamp_to_ns
 from sm_msgs_py.errors import ContractError
 
 from sm_sim.robot import RobotConfig, clean_ranges, image_sensation
 
 COMMAND_CLASSES = {"trajectory": JointTrajectory, "forward": Float64MultiArray}
+COMMAND_TYPE_NAMES = {"trajectory": "trajectory_msgs/msg/JointTrajectory", "forward": "std_msgs/msg/Float64MultiArray"}
 SENSATION_CLASSES = {"LaserScan": LaserScan, "Image": Image}
 
 
@@ -31,6 +33,17 @@ def command_class(command_type: str) -> type:
 
 def sensation_class(sensation_type: str) -> type:
     return SENSATION_CLASSES[sensation_type]
+
+
+def robot_world_description(cfg: RobotConfig) -> codecs.WorldDescription:
+    """What the agent may know of the arm: joints, limits, sensation, and where to command it."""
+    return codecs.WorldDescription(
+        world=f"robot:{cfg.name}", joint_names=cfg.joint_names, motor_low=tuple(float(x) for x in cfg.low),
+        motor_high=tuple(float(x) for x in cfg.high), sensation_kind=cfg.sensation_kind,
+        sensation_size=cfg.sensation_size, exploration="robot",
+        parameters={"command": {"topic": cfg.command_topic, "type": cfg.command_type,
+                                "time_from_start": cfg.time_from_start},
+                    "ground_truth": cfg.ground_truth is not None})
 
 
 # ------------------------------------------------------------------ commands

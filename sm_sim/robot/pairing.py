@@ -371,3 +371,24 @@ class Pairer:
         self._out.append(PairedTransition(first.motor.astype(np.float32), first.sensation,
                                           s.motor.astype(np.float32), s.sensation,
                                           first.ground_truth, s.ground_truth, index=s.index // 2))
+
+
+class HeldOut:
+    """Visited states held out of training, with their true positions: the evaluator's probe set."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.motor: list[np.ndarray] = []
+        self.position: list[np.ndarray] = []
+
+    @property
+    def full(self) -> bool:
+        return len(self.motor) >= self.size
+
+    def take(self, t) -> bool:
+        """Keep transition ``t``'s two states; True when it is held out (not trained on)."""
+        if self.full:
+            return False
+        self.motor += [t.m_t, t.m_t1]
+        self.position += [t.p_t, t.p_t1]
+        return True

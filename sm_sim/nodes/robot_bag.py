@@ -1,0 +1,144 @@
+"""The bridge's pairing, offline: a robot session's raw topics in a bag, paired into transitions.
+
+``sm-replay --robot FILE BAG`` reads the arm's own streams (command topic, joint states, sensation,
+optional ground-truth positions) from a bag that any recorder wrote (rosbag2 MCAP: a folder with
+metadata.yaml and *.mcap, or one .mcap), feeds them to the same :class:`sm_sim.robot.Pairer` as the
+live bridge, in log-time order (log time = arrival time, which drives the timeouts; header stamps
+decide settling and pairing), and returns the transitions, the probe set and the accounting.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Optional
+
+import numpy as np
+
+from sm_msgs_py import codecs
+from sm_msgs_py.bag import BagDamagedWarning, BagReader, deserialize
+from sm_msgs_py.errors import ContractError
+
+from sm_sim.nodes import robot_io
+from sm_sim.robot import HeldOut, Pairer, RobotConfig
+
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+POINT_TYPE = "geometry_msgs/msg/PointStamped"
+
+
+class RobotBagError(ValueError):
+    """The bags cannot be paired (a configured topic is missing or has another type)."""
+
+
+@dataclass
+class RobotBagContents:
+    m_t: np.ndarray
+    s_t: np.ndarray
+    m_t1: np.ndarray
+    s_t1: np.ndarray
+    world: codecs.WorldDescription
+    probe_motor: Optional[np.ndarray]
+    probe_position: Optional[np.ndarray]
+    counters: dict
+    skipped: list = field(default_factory=list)
+    bags: list = field(default_factory=list)
+
+
+def bag_files(path: Path) -> list[Path]:
+    """A bag file, or a rosbag2 bag folder (its ``*.mcap`` files in name order)."""
+    if path.is_dir():
+        files = sorted(p for p in path.glob("*.mcap") if p.is_file())
+        if not files:
+            raise FileNotFoundError(f"bag folder {path} holds no .mcap file")
+        return files
+    if not path.is_file():
+        raise FileNotFoundError(f"bag {path} does not exist")
+    return [path]
+
+
+def _types(cfg: RobotConfig) -> dict[str, str]:
+    want = {cfg.command_topic: robot_io.COMMAND_TYPE_NAMES[cfg.command_type],
+            cfg.joint_state_topic: JOINT_STATE_TYPE,
+            cfg.sensation_topic: f"sensor_msgs/msg/{cfg.sensation_type}"}
+    if cfg.ground_truth:
+        want[cfg.ground_truth.topic] = POINT_TYPE
+    return want
+
+
+def pair_robot_bags(bag_paths: Iterable, cfg: RobotConfig) -> RobotBagContents:
+    """Pair the raw robot topics of the bags (in the order given) with the live bridge's core."""
+    files = [f for p in ([bag_paths] if isinstance(bag_paths, (str, Path)) else bag_paths) for f in bag_files(Path(p))]
+    if not files:
+        raise RobotBagError("no bag given")
+    want = _types(cfg)
+    pairer = Pairer(cfg)
+    held = HeldOut(cfg.ground_truth.held_out) if cfg.ground_truth else None
+    rows: list = []
+    skipped: list[dict] = []
+    reports: list[dict] = []
+    for path in files:
+        reader = BagReader(path)
+        have = reader.topics()
+        for topic, type_name in want.items():
+            if topic not in have:
+                raise RobotBagError(f"{path}: no {topic} topic (the robot config names it; the bag has "
+                                    f"{sorted(have) or 'no readable topic'})")
+            if have[topic] and have[topic] != type_name:
+                raise RobotBagError(f"{path}: {topic} is {have[topic]}, the robot config needs {type_name}")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", BagDamagedWarning)
+            raw = list(reader.messages(topics=list(want), decode=False))
+        raw.sort(key=lambda m: m.log_time_ns)   # arrival order; stable, so equal times keep file order
+        counts = {t: 0 for t in want}
+        for m in raw:
+            index = counts[m.topic]
+            counts[m.topic] += 1
+            try:
+                _feed(pairer, cfg, m.topic, deserialize(m.message, want[m.topic]), m.log_time_ns)
+            except ContractError as exc:
+                skipped.append({"bag": str(path), "topic": m.topic, "index": index, "log_time_ns": m.log_time_ns,
+                                "field": exc.field, "reason": str(exc)})
+            for t in pairer.pop_transitions():
+                if held is not None:
+                    if t.p_t is None or t.p_t1 is None:
+                        continue
+                    if held.take(t):
+                        continue
+                rows.append(t)
+        reports.append({"path": str(path), "messages": counts, "damaged": reader.damaged, "error": reader.error})
+    pairer.end()
+    for t in pairer.pop_transitions():
+        if held is None or not held.take(t):
+            rows.append(t)
+    n_m, n_s = cfg.n_joints, cfg.sensation_size
+    stack = lambda name, w: (np.stack([getattr(t, name) for t in rows]).astype(np.float32) if rows  # noqa: E731
+                             else np.zeros((0, w), np.float32))
+    probe_m = probe_p = None
+    if held is not None and held.motor:
+        probe_m = np.stack(held.motor).astype(np.float32)
+        probe_p = np.stack(held.position).astype(np.float32)
+    elif held is None:
+        probe_m = cfg.probe_grid().astype(np.float32)
+    counters = pairer.counters()
+    counters["held_out_states"] = len(held.motor) if held is not None else 0
+    return RobotBagContents(stack("m_t", n_m), stack("s_t", n_s), stack("m_t1", n_m), stack("s_t1", n_s),
+                            robot_io.robot_world_description(cfg), probe_m, probe_p, counters, skipped, reports)
+
+
+def _feed(pairer: Pairer, cfg: RobotConfig, topic: str, msg: Any, log_time: int) -> None:
+    if topic == cfg.command_topic:
+        target, _ = robot_io.decode_command(msg, cfg.joint_names)
+        out = (target < cfg.low) | (target > cfg.high)
+        if out.any():
+            i = int(np.flatnonzero(out)[0])
+            raise ContractError(f"command[{cfg.joint_names[i]}]", float(target[i]), "outside the configured limits")
+        pairer.command(target, log_time)
+    elif topic == cfg.joint_state_topic:
+        names, pos, vel, stamp = robot_io.joint_state_values(msg)
+        pairer.joint_state(names, pos, vel, stamp, log_time)
+    elif topic == cfg.sensation_topic:
+        values, stamp, _ = robot_io.sensation_values(msg, cfg)
+        pairer.sensation(values, stamp, log_time)
+    else:
+        point, stamp = robot_io.point_values(msg)
+        pairer.ground_truth(point, stamp, log_time)

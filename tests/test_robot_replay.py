@@ -1,0 +1,161 @@
+"""sm-replay --robot on bags that another writer made (the rosbags library, not our recorder).
+
+A robot session is synthesised with the fake arm's pure physics (joints that take time to move,
+joint states at 200 Hz with an extra joint in another order, scans at 100 Hz stamped by their own
+clock, the tip position, an MMT-like scene) and written by ``rosbags`` both as a rosbag2 folder
+(metadata.yaml + .mcap) and as one .mcap file. Replay must pair exactly the transitions the
+session holds, each with the readings taken at its motor states, and train on them.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags")
+from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+
+from sm_learner.nodes.replay import main as replay_main, replay  # noqa: E402
+from sm_sim import make_world  # noqa: E402
+from sm_sim.robot import robot_config_from_dict  # noqa: E402
+from sm_sim.robot.fake_arm import ArmMotion, SceneSchedule  # noqa: E402
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+T = TS.types
+NAMES = ["joint1", "joint2", "joint3"]
+CONFIG = {"name": "session", "joints": {"names": NAMES, "low": [-3.0] * 3, "high": [3.0] * 3},
+          "command": {"topic": "/arm_controller/joint_trajectory", "type": "trajectory"},
+          "sensation": {"topic": "/scan", "type": "LaserScan", "size": 10},
+          "settle": {"position_tolerance": 0.01, "velocity_threshold": 0.05, "settle_time": 0.02,
+                     "timeout": 1.0, "sensation_timeout": 0.5},
+          "ground_truth": {"topic": "/tip_position", "held_out": 40}}
+PAIRS = 120
+
+
+def stamp(ns):
+    return T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def header(ns, frame=""):
+    return T["std_msgs/msg/Header"](stamp=stamp(ns), frame_id=frame)
+
+
+def synthesise(seed: int = 3):
+    """(messages [(topic, type, log_ns, msg)], expected transitions [(m_t, m_t1, translation)])."""
+    world = make_world("arm", 0)
+    scene = SceneSchedule(world, "MMT", seed, block_size=10)
+    rng = np.random.default_rng(seed)
+    motion = ArmMotion(np.zeros(3), 0.05)
+    msgs, expected, t = [], [], 10**9
+    for k in range(2 * PAIRS):
+        target = rng.uniform(-3, 3, 3)
+        scene.before_command(k)
+        msgs.append(("/arm_controller/joint_trajectory", "trajectory_msgs/msg/JointTrajectory", t, T[
+            "trajectory_msgs/msg/JointTrajectory"](header=header(0), joint_names=NAMES[::-1], points=[T[
+                "trajectory_msgs/msg/JointTrajectoryPoint"](positions=target[::-1].copy(), velocities=np.zeros(0),
+                                                             accelerations=np.zeros(0), effort=np.zeros(0),
+                                                             time_from_start=T["builtin_interfaces/msg/Duration"](
+                                                                 sec=0, nanosec=50_000_000))])))
+        motion.command(target, t * 1e-9, 0.05)
+        if k % 2:
+            expected.append((last, target, scene.translation.copy()))
+        last = target
+        for step in range(1, 31):                          # 150 ms per command, 5 ms steps
+            now = t + step * 5_000_000
+            pos, vel = motion.state(now * 1e-9)
+            js = T["sensor_msgs/msg/JointState"](header=header(now), name=["joint3", "gripper", "joint1", "joint2"],
+                                                 position=np.array([pos[2], 0.01, pos[0], pos[1]]),
+                                                 velocity=np.array([vel[2], 0.0, vel[0], vel[1]]), effort=np.zeros(0))
+            msgs.append(("/joint_states", "sensor_msgs/msg/JointState", now + 300_000, js))
+            if step % 2 == 0:
+                s, valid = world.sense(pos[None], scene.translation)
+                r = s[0] if valid[0] else np.full(10, np.nan, np.float32)
+                scan = T["sensor_msgs/msg/LaserScan"](
+                    header=header(now - 1_000_000, "laser"), angle_min=0.0, angle_max=5.65, angle_increment=0.628,
+                    time_increment=0.0, scan_time=0.01, range_min=0.0, range_max=20.0,
+                    ranges=np.asarray(r, np.float32), intensities=np.zeros(0, np.float32))
+                # the scan is stamped 1 ms before it arrives, after a later joint state: stamps decide
+                msgs.append(("/scan", "sensor_msgs/msg/LaserScan", now + 900_000, scan))
+                p = world.sensor_position(pos[None])[0]
+                msgs.append(("/tip_position", "geometry_msgs/msg/PointStamped", now + 400_000, T[
+                    "geometry_msgs/msg/PointStamped"](header=header(now, "base"), point=T["geometry_msgs/msg/Point"](
+                        x=float(p[0]), y=float(p[1]), z=0.0))))
+        t += 150_000_000
+    return msgs, expected, world
+
+
+def write_rosbags(path, msgs, single_file: bool):
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {}
+        for topic, type_name, _, _ in msgs:
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, type_name, typestore=TS)
+        for topic, type_name, ns, msg in msgs:
+            w.write(conns[topic], ns, TS.serialize_cdr(msg, type_name))
+    if single_file:
+        (mcap,) = path.glob("*.mcap")
+        out = path.parent / "session.mcap"
+        shutil.move(mcap, out)
+        shutil.rmtree(path)
+        return out
+    return path
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    base = tmp_path_factory.mktemp("robot_replay")
+    msgs, expected, world = synthesise()
+    folder = write_rosbags(base / "session_bag", msgs, single_file=False)
+    single = write_rosbags(base / "tmp_bag", msgs, single_file=True)
+    config = base / "robot.yaml"
+    import yaml
+    config.write_text(yaml.safe_dump(CONFIG))
+    return folder, single, config, expected, world
+
+
+def test_replay_pairs_an_independently_written_rosbag2_folder(session, tmp_path):
+    folder, _, config, expected, world = session
+    assert (folder / "metadata.yaml").exists() and list(folder.glob("*.mcap"))
+    s = replay([folder], tmp_path / "out", steps=60, eval_every=30, progress=False, plots=False, threads=1,
+               robot=str(config))
+    pairing = s["bags"][0]["pairing"]
+    valid_expected = [e for e in expected if all(world.sense(np.array([m]), e[2])[1][0] for m in e[:2])]
+    assert pairing["commands"] == 2 * PAIRS and pairing["attempted"] == PAIRS
+    assert pairing["valid"] == len(valid_expected) and pairing["discarded"] == PAIRS - len(valid_expected)
+    assert pairing["discarded"] == pairing["discarded.invalid_reading"] > 0
+    assert s["transitions"] == len(valid_expected) - 20 and s["probe_size"] == 40  # 20 pairs held out
+    assert s["evaluated"] and 0 < s["Q_p"] < 1 and s["final_step"] == 60
+    saved = json.loads((tmp_path / "out" / "replay_summary.json").read_text())
+    assert saved["transitions"] == s["transitions"]
+
+
+def test_single_mcap_gives_the_same_transitions_as_the_folder(session, tmp_path):
+    from sm_sim.nodes.robot_bag import pair_robot_bags
+
+    folder, single, config, expected, world = session
+    cfg = robot_config_from_dict(CONFIG)
+    a, b = pair_robot_bags([folder], cfg), pair_robot_bags([single], cfg)
+    np.testing.assert_array_equal(a.s_t, b.s_t)
+    np.testing.assert_array_equal(a.m_t1, b.m_t1)
+    # no mis-pairing: every sensation is the reading at its own motor state, in its pair's scene
+    by_m = {np.float32(m_t).tobytes(): (m_t, m_t1, tr) for m_t, m_t1, tr in expected}
+    for i in range(len(a.m_t)):
+        m_t, m_t1, tr = by_m[a.m_t[i].tobytes()]
+        np.testing.assert_array_equal(a.m_t1[i], np.float32(m_t1))
+        np.testing.assert_allclose(a.s_t[i], world.sense(m_t[None], tr)[0][0], rtol=0, atol=1e-5)
+        np.testing.assert_allclose(a.s_t1[i], world.sense(m_t1[None], tr)[0][0], rtol=0, atol=1e-5)
+    rc = replay_main([str(single), "--robot", str(config), "--out", str(tmp_path / "cli"), "--steps", "20",
+                      "--eval-every", "10", "--quiet", "--no-plots", "--threads", "1"])
+    assert rc == 0
+
+
+def test_missing_topic_is_a_clear_error(session, tmp_path, capsys):
+    folder, _, _, _, _ = session
+    config = tmp_path / "robot.yaml"
+    import yaml
+    config.write_text(yaml.safe_dump({**CONFIG, "sensation": {**CONFIG["sensation"], "topic": "/camera"}}))
+    rc = replay_main([str(folder), "--robot", str(config), "--out", str(tmp_path / "x"), "--steps", "5", "--quiet"])
+    assert rc == 2 and "no /camera topic" in capsys.readouterr().err
