@@ -69,8 +69,8 @@ def runs(tmp_path_factory):
 def recorded(run_dir):
     rows, scenes, commands = [], [], 0
     reader = BagReader(run_dir / "run.mcap")
-    for m in reader.messages(topics=[topics.TRANSITIONS.name, topics.ROBOT_SCENE, "/arm_controller/joint_trajectory"]):
-        if m.topic == topics.TRANSITIONS.name:
+    for m in reader.messages(topics=[topics.TRANSITIONS.absolute, topics.ROBOT_SCENE, "/arm_controller/joint_trajectory"]):
+        if m.topic == topics.TRANSITIONS.absolute:
             rows.append(codecs.decode_transitions(m.message, 3, 10))
         elif m.topic == topics.ROBOT_SCENE:
             scenes.append([m.message.point.x, m.message.point.y])

@@ -72,7 +72,7 @@ class ExplorerNode(SmNode):
         self.dry_run = bool(self.param("dry_run", False, "robot mode: print the commands, send nothing to the arm"))
         self.command_subscribers = int(self.param(
             "command_subscribers", 2, "robot mode: subscribers the command topic needs before the first command "
-            "(the arm's controller and the bridge)"))
+            "(the arm's controller and the bridge, and a recorder)", low=1))
         self.robot: dict | None = None        # the bridge's command settings: robot mode
         self.pub_robot = None
         self.desc: codecs.WorldDescription | None = None
@@ -101,7 +101,8 @@ class ExplorerNode(SmNode):
         self.rate = float(value)
 
     def _set_window(self, value: int) -> None:
-        self.window = int(value)
+        if self.robot is None:  # a real arm keeps one command in flight whatever is asked
+            self.window = int(value)
 
     def on_world(self, msg: String) -> None:
         desc = codecs.decode_world_description(msg)

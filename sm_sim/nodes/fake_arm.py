@@ -34,22 +34,21 @@ class FakeArmNode(SmNode):
         super().__init__("sm_fake_arm")
         p = self.param
         controller = str(p("controller", "arm_controller", "controller name: /<controller>/joint_trajectory, /commands"))
-        seed = int(p("seed", 0, "seed of the room, the scene translations and the joint-state noise"))
-        scene = str(p("scene", "MM", "how the scene moves: MM (never), MMT (every block_size pairs), MTM (every command)"))
-        block = int(p("block_size", 100, "MMT-like scene: commands pairs between two translations"))
-        self.move_time = float(p("move_time", 0.05, "seconds to reach a target when the command gives no duration"))
-        js_rate = float(p("joint_state_rate", 200.0, "joint states per second"))
-        scan_rate = float(p("scan_rate", 100.0, "scans (and tip positions) per second"))
-        self.noise = float(p("noise", 0.0005, "standard deviation of the joint-state position noise (rad)"))
-        range_max = float(p("range_max", 0.0, "readings at or beyond this are inf (0: the room diagonal)"))
+        seed = int(p("seed", 0, "seed of the room, the scene translations and the joint-state noise", low=0))
+        scene = str(p("scene", "MM", "how the scene moves: MM (never), MMT (every block_size pairs), MTM (every command)",
+                       choices=("MM", "MMT", "MTM")))
+        block = int(p("block_size", 100, "MMT-like scene: command pairs between two translations", low=1))
+        self.move_time = float(p("move_time", 0.05, "seconds to reach a target when the command gives no duration",
+                                  low=0.0))
+        js_rate = float(p("joint_state_rate", 200.0, "joint states per second", low=0.1, high=10000.0))
+        scan_rate = float(p("scan_rate", 100.0, "scans (and tip positions) per second", low=0.1, high=10000.0))
+        self.noise = float(p("noise", 0.0005, "standard deviation of the joint-state position noise (rad)", low=0.0))
+        range_max = float(p("range_max", 0.0, "readings at or beyond this are inf (0: the room diagonal)", low=0.0))
         self.publish_tip = bool(p("publish_tip", True, f"publish the sensor position on {topics.ROBOT_TIP}"))
         self.publish_scene = bool(p("publish_scene", True, f"publish scene translations on {topics.ROBOT_SCENE}"))
-        amplitude = float(p("translation_amplitude", 12.0, "side of the square the scene translations are drawn in"))
+        amplitude = float(p("translation_amplitude", 12.0, "side of the square the scene translations are drawn in",
+                             low=1e-6))
         extra = str(p("extra_joint", "gripper_joint", "an extra joint in /joint_states ('' = none)"))
-        for name, value in (("joint_state_rate", js_rate), ("scan_rate", scan_rate), ("move_time", self.move_time + 1),
-                            ("noise", self.noise + 1)):
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"parameter {name}={value}: must be positive")
         try:
             self.world = make_world("arm", seed, translation_amplitude=amplitude)
             self.scene = SceneSchedule(self.world, scene, seed, block_size=block)

@@ -37,7 +37,8 @@ class RobotBridgeNode(SmNode):
     def __init__(self) -> None:
         super().__init__("sm_robot")
         path = str(self.param("config", "", "robot config YAML file (README, 'Connect your arm')"))
-        flush = float(self.param("flush_period", 0.2, "seconds after which a partial transition batch is published"))
+        flush = float(self.param("flush_period", 0.2, "seconds after which a partial transition batch is published",
+                                  low=0.001))
         try:
             if not path:
                 raise RobotConfigError("config", path, "the robot bridge needs a robot config file")
