@@ -68,7 +68,7 @@ def runs(tmp_path_factory):
 
 def recorded(run_dir):
     rows, scenes, commands = [], [], 0
-    reader = BagReader(run_dir / "run.mcap")
+    reader = BagReader(run_dir)  # the run folder is the rosbag2 bag folder
     for m in reader.messages(topics=[topics.TRANSITIONS.absolute, topics.ROBOT_SCENE, "/arm_controller/joint_trajectory"]):
         if m.topic == topics.TRANSITIONS.absolute:
             rows.append(codecs.decode_transitions(m.message, 3, 10))
