@@ -16,7 +16,7 @@ from typing import Any, Iterable, Optional
 import numpy as np
 
 from sm_msgs_py import codecs
-from sm_msgs_py.bag import BagDamagedWarning, BagReader, deserialize
+from sm_msgs_py.bag import BagDamagedWarning, BagReader, bag_files, deserialize
 from sm_msgs_py.errors import ContractError
 
 from sm_sim.nodes import robot_io
@@ -42,18 +42,6 @@ class RobotBagContents:
     counters: dict
     skipped: list = field(default_factory=list)
     bags: list = field(default_factory=list)
-
-
-def bag_files(path: Path) -> list[Path]:
-    """A bag file, or a rosbag2 bag folder (its ``*.mcap`` files in name order)."""
-    if path.is_dir():
-        files = sorted(p for p in path.glob("*.mcap") if p.is_file())
-        if not files:
-            raise FileNotFoundError(f"bag folder {path} holds no .mcap file")
-        return files
-    if not path.is_file():
-        raise FileNotFoundError(f"bag {path} does not exist")
-    return [path]
 
 
 def _types(cfg: RobotConfig) -> dict[str, str]:
