@@ -25,7 +25,7 @@ from sm_msgs_py.node import SmNode, run
 
 from rclpy.qos import DurabilityPolicy  # noqa: E402  (after sm_msgs_py.node configured the ROS env)
 
-from sm_learner.nodes.recorder import adapt_qos
+from sm_learner.nodes.recorder import adapt_qos, published_pending
 
 DISCOVERY_PERIOD_S = 0.5
 
@@ -80,16 +80,11 @@ class FoxgloveRelay(SmNode):
     def _discover(self) -> None:
         if not self._pending:
             return
-        for name, types in self.get_topic_names_and_types():
-            if name not in self._pending or not types:
-                continue
-            offers = [i.qos_profile for i in self.get_publishers_info_by_topic(name)]
-            if not offers:
-                continue
+        for name, type_name, offers in published_pending(self, self._pending):
             self._pending.discard(name)
             qos = adapt_qos(offers)
-            self._relay(name, types[0], qos, latched=qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
-            self.get_logger().info(f"relaying {name} [{types[0]}]")
+            self._relay(name, type_name, qos, latched=qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+            self.get_logger().info(f"relaying {name} [{type_name}]")
 
     # -- Foxglove side (ServerListener)
     def on_subscribe(self, client: Any, channel: Any) -> None:

@@ -65,6 +65,24 @@ def adapt_qos(offers: list[QoSProfile], depth: int = 1000) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
+def published_pending(node: Node, pending: set[str]) -> list[tuple[str, str, list[QoSProfile]]]:
+    """(name, type, publisher offers) of the ``pending`` topics that now have a publisher on the graph
+    (a topic with subscribers only waits, so the QoS can match its publisher's)."""
+    out = []
+    for name, types in node.get_topic_names_and_types():
+        if name not in pending or not types:
+            continue
+        if len(types) > 1:
+            node.get_logger().warning(f"{name} has several types {types}; taking {types[0]}")
+        try:
+            offers = [info.qos_profile for info in node.get_publishers_info_by_topic(name)]
+        except Exception:  # noqa: BLE001 - graph query failures only delay the subscription
+            offers = []
+        if offers:
+            out.append((name, types[0], offers))
+    return out
+
+
 class Recorder(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
@@ -131,16 +149,9 @@ class Recorder(Node):
     def _discover(self) -> None:
         if not self._pending:
             return
-        for name, types in self.get_topic_names_and_types():
-            if name not in self._pending or not types:
-                continue
-            if len(types) > 1:
-                self.get_logger().warning(f"{name} has several types {types}; recording {types[0]}")
-            offers = self._offers(name)
-            if not offers:
-                continue  # subscribers only: wait for a publisher so the QoS can match it
+        for name, type_name, offers in published_pending(self, self._pending):
             self._pending.discard(name)
-            self._subscribe(name, types[0], adapt_qos(offers))
+            self._subscribe(name, type_name, adapt_qos(offers))
 
     # -- counters
     def counters(self) -> dict[str, int]:
