@@ -47,8 +47,9 @@ def position_colours(p: Any) -> np.ndarray:
 
 
 def projection_markers(h: Any, p: Any, label: str = "") -> tuple[list[dict], np.ndarray]:
-    """Marker specs of Fig. 4 (right): p, the affine projection of h into P (the one Q_p measures),
-    and a line from each projection to its p; returns (specs, projection (N, 2))."""
+    """Marker specs of Fig. 4 (right): p (grey), the affine projection of h into P (the one Q_p
+    measures, coloured by p like the point cloud), and a line from each projection to its p; returns
+    (specs, projection (N, 2))."""
     p = np.asarray(p, dtype=np.float64)
     proj = affine_projection(h, p)
     colours = position_colours(p)
@@ -57,9 +58,8 @@ def projection_markers(h: Any, p: Any, label: str = "") -> tuple[list[dict], np.
     lines = np.empty((2 * len(p), 2))
     lines[0::2], lines[1::2] = proj, p
     specs: list[dict] = [
-        {"ns": "position", "type": "sphere_list", "points": p, "colors": colours, "scale": (size,) * 3},
-        {"ns": "projection", "type": "sphere_list", "points": proj, "colors": colours * 0.6,
-         "scale": (0.7 * size,) * 3},
+        {"ns": "position", "type": "sphere_list", "points": p, "color": (0.75, 0.75, 0.75, 1.0), "scale": (size,) * 3},
+        {"ns": "projection", "type": "sphere_list", "points": proj, "colors": colours, "scale": (0.8 * size,) * 3},
         {"ns": "error", "type": "line_list", "points": lines, "color": (0.5, 0.5, 0.5, 0.8),
          "scale": (0.15 * size, 0.0, 0.0)},
     ]

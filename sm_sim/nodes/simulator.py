@@ -86,7 +86,7 @@ class SimulatorNode(SmNode):
                                          "publish the world as a MarkerArray (room, arm, rays, translation)"))
         self.markers_period = float(self.param("markers_period", 1.0,
                                                "seconds between two world pictures while the scene moves", low=0.05))
-        self.markers_keepalive = float(self.param("markers_keepalive", 10.0,
+        self.markers_keepalive = float(self.param("markers_keepalive", 30.0,
                                                   "seconds after which an unchanged world picture is sent again",
                                                   low=0.05))
         try:
