@@ -20,6 +20,11 @@ Layout of each file (what ``rosbag2_storage_mcap`` writes in Jazzy; see docs/bag
   statistics and summary offsets. Unlike rosbag2 the chunk CRCs are kept: they let a reader
   tell a corrupt chunk from a good one.
 
+Crash consistency: every chunk is flushed to the file as soon as it is complete (and
+:meth:`BagWriter.flush` closes the chunk in progress, which the recorder does every second),
+so a writer killed with SIGKILL leaves a file whose complete chunks all read back;
+:func:`repair` writes an indexed copy of such a file (``sm-bag repair``).
+
 rclpy is imported only to deserialize and to find message classes; there is no node here.
 """
 from __future__ import annotations
@@ -42,15 +47,16 @@ from typing import Any, Iterable, Iterator, Optional
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from . import cdr
 
 __all__ = [
-    "BagDamagedWarning", "BagReader", "BagWriter", "BagMessage", "bag_files", "bag_summary", "message_definition",
-    "message_class", "qos_to_yaml", "read_bag_metadata", "read_messages", "type_hash",
+    "BagDamagedWarning", "BagReader", "BagWriter", "BagMessage", "bag_file", "bag_files", "bag_summary",
+    "message_definition", "message_class", "qos_to_yaml", "read_bag_metadata", "read_messages", "repair",
+    "repaired_path", "type_hash",
 ]
 
 log = logging.getLogger(__name__)
@@ -350,10 +356,12 @@ class BagWriter:
         _open_writers.add(self)
 
     # -- topics
-    def add_topic(self, name: str, type_name: str, qos: Any = None, type_hash_str: Optional[str] = None) -> int:
+    def add_topic(self, name: str, type_name: str, qos: Any = None, type_hash_str: Optional[str] = None,
+                  schema_data: Optional[bytes] = None) -> int:
         """Declare a topic (schema + channel); ``qos`` is a QoSProfile, a list of them (the offers
-        seen on the graph) or a ready YAML string. Returns the channel id. Idempotent per name.
-        A relative name (``sm/transitions``) is stored under the root namespace (``/sm/transitions``)."""
+        seen on the graph) or a ready YAML string; ``schema_data`` keeps a copied bag's definition.
+        Returns the channel id. Idempotent per name. A relative name (``sm/transitions``) is stored
+        under the root namespace (``/sm/transitions``)."""
         name = _absolute(name)
         if name in self._channels:
             if self._types[name] != _full_name(type_name):
@@ -364,8 +372,8 @@ class BagWriter:
         self._busy += 1
         try:
             if full not in self._schemas:
-                self._schemas[full] = self._writer.register_schema(
-                    name=full, encoding=SCHEMA_ENCODING, data=message_definition(full).encode("utf-8"))
+                data = schema_data if schema_data is not None else message_definition(full).encode("utf-8")
+                self._schemas[full] = self._writer.register_schema(name=full, encoding=SCHEMA_ENCODING, data=data)
             if qos is None:
                 qos_text = ""
             elif isinstance(qos, str):
@@ -402,6 +410,7 @@ class BagWriter:
         self._busy += 1
         try:
             self._sequence[topic] += 1
+            before = self._file.tell()
             self._writer.add_message(
                 channel_id=self._channels[topic], log_time=int(log_time_ns), data=bytes(cdr_bytes),
                 publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
@@ -410,6 +419,28 @@ class BagWriter:
             t = int(log_time_ns)
             self._first_ns = t if self._first_ns is None else min(self._first_ns, t)
             self._last_ns = t if self._last_ns is None else max(self._last_ns, t)
+            if self._file.tell() != before:  # a chunk was completed: put it on disk (crash consistency)
+                self._file.flush()
+        finally:
+            self._done()
+
+    def flush(self) -> None:
+        """Close the chunk in progress and hand everything to the OS: a SIGKILL from now on loses
+        nothing written so far (the file just lacks its summary; :func:`repair` adds one)."""
+        if self.closed or self._close_requested:
+            return
+        self._busy += 1
+        try:
+            self._writer.flush()
+        finally:
+            self._done()
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """An MCAP metadata record (e.g. the recorder's completeness report), indexed in the summary."""
+        self._check_open()
+        self._busy += 1
+        try:
+            self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
         finally:
             self._done()
 
@@ -632,6 +663,34 @@ class BagReader:
             pass
         return out
 
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """The file's MCAP metadata records by name (e.g. ``sm_recorder``: what was not recorded);
+        read by scanning, so a bag without summary still gives those written before the damage."""
+        out: dict[str, dict[str, str]] = {}
+        try:
+            with open(self.path, "rb") as f:
+                for rec in StreamReader(f, validate_crcs=True, record_size_limit=self._size_limit()).records:
+                    if isinstance(rec, Metadata):
+                        out[rec.name] = dict(rec.metadata)
+        except Exception:  # noqa: BLE001 - damage: keep what was read
+            pass
+        return out
+
+    def schemas_and_channels(self) -> tuple[dict[int, Schema], dict[int, Channel]]:
+        """Every schema and channel record before any damage (what :func:`repair` copies)."""
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        try:
+            with open(self.path, "rb") as f:
+                for rec in StreamReader(f, validate_crcs=True, record_size_limit=self._size_limit()).records:
+                    if isinstance(rec, Schema):
+                        schemas[rec.id] = rec
+                    elif isinstance(rec, Channel):
+                        channels[rec.id] = rec
+        except Exception:  # noqa: BLE001
+            pass
+        return schemas, channels
+
     def _size_limit(self) -> int:
         return max(1024, self.path.stat().st_size)
 
@@ -739,6 +798,92 @@ class BagReader:
             return ""
 
 
+def bag_file(path: str | os.PathLike) -> Path:
+    """The first (for a one-file bag: the) .mcap file of a bag file or folder."""
+    return bag_files(path)[0]
+
+
+def repaired_path(path: str | os.PathLike) -> Path:
+    """Where ``sm-bag repair`` writes by default: beside the input, in ``repaired/`` (a file
+    ``run.mcap`` -> ``repaired/run.mcap``; a bag folder -> the bag folder ``<folder>/repaired/``,
+    with its own metadata.yaml). A sub-folder, so the copy is never read as part of the bag."""
+    src = Path(path)
+    return src / "repaired" if src.is_dir() else src.parent / "repaired" / src.name
+
+
+def repair(src: str | os.PathLike, dst: str | os.PathLike | None = None) -> dict:
+    """Write an indexed copy of a (possibly damaged) bag: every intact message, in file order,
+    with the original schemas, channels (QoS, type hash), log and publish times and metadata,
+    then a fresh summary. Returns what was kept and what was lost."""
+    src_file = Path(src)
+    if not src_file.is_file():
+        raise FileNotFoundError(f"repair: {src_file} is not a bag file (for a folder, repair each of bag_files())")
+    out = Path(dst) if dst is not None else repaired_path(src_file)
+    if out.resolve() == src_file.resolve() or out.resolve() == src_file.parent.resolve():
+        raise ValueError(f"repair: the output {out} is the input or its folder; choose another path")
+    reader = BagReader(src_file)
+    schemas, channels = reader.schemas_and_channels()
+    kept: dict[str, int] = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagDamagedWarning)
+        with BagWriter(out) as writer:
+            for ch in channels.values():
+                schema = schemas.get(ch.schema_id)
+                if schema is None:
+                    continue
+                writer.add_topic(ch.topic, schema.name, qos=ch.metadata.get("offered_qos_profiles", ""),
+                                 type_hash_str=ch.metadata.get("topic_type_hash", ""), schema_data=schema.data)
+            for m in reader.messages(decode=False):
+                if m.topic not in writer.topics:
+                    continue
+                writer.write_raw(m.topic, m.message, m.log_time_ns, m.publish_time_ns)
+                kept[m.topic] = kept.get(m.topic, 0) + 1
+            for name, data in reader.metadata().items():
+                if name != "rosbag2":  # the copy gets its own, written on close
+                    writer.add_metadata(name, data)
+            report = {"source": str(src_file), "output": str(writer.path), "messages": sum(kept.values()),
+                      "message_counts": kept, "source_damaged": reader.damaged, "source_error": reader.error,
+                      "source_indexed": reader.indexed}
+            writer.add_metadata("sm_bag.repair", {k: json.dumps(v) for k, v in report.items()})
+    return report
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    """``sm-bag info BAG`` (JSON summary) and ``sm-bag repair BAG [-o OUT]`` (indexed copy)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="sm-bag", description="inspect and repair the project's MCAP bags")
+    sub = ap.add_subparsers(dest="command", required=True)
+    info = sub.add_parser("info", help="topics, counts, whether indexed or damaged (JSON)")
+    info.add_argument("bag", help=".mcap file or bag folder")
+    rep = sub.add_parser("repair", help="write an indexed copy of every intact message of a damaged bag")
+    rep.add_argument("bag", help=".mcap file or bag folder (every .mcap in it)")
+    rep.add_argument("-o", "--output", help="output: a .mcap for a file, a bag folder for a folder (default: "
+                                            "repaired/ beside the input)")
+    args = ap.parse_args(argv)
+    try:
+        if args.command == "info":
+            r = BagReader(bag_file(args.bag))
+            print(json.dumps({**r.summary(), "metadata": r.metadata()}, indent=2))
+            return 0
+        files = bag_files(args.bag)
+        out = args.output or repaired_path(args.bag)
+        if Path(args.bag).is_dir():  # a bag folder: the copy is a bag folder too (files + metadata.yaml)
+            if Path(out).exists() and any(Path(out).iterdir()):
+                raise ValueError(f"{out} already exists; remove it or choose --output")
+        elif len(files) > 1:
+            raise ValueError(f"{args.bag} holds {len(files)} files")
+        reports = [repair(f, out) for f in files]
+    except (OSError, ValueError) as exc:
+        print(f"sm-bag {args.command}: {exc}", file=sys.stderr)
+        return 1
+    for report in reports:
+        lost = "" if not report["source_damaged"] else f"; the source was damaged ({report['source_error']})"
+        print(f"sm-bag repair: wrote {report['output']}: {report['messages']} message(s) on "
+              f"{len(report['message_counts'])} topic(s){lost}")
+    return 0
+
+
 def read_messages(path: str | os.PathLike, topics: Optional[Iterable[str]] = None,
                   decode: bool = True) -> Iterator[tuple[str, str, int, Any]]:
     """Yield ``(topic, type_name, log_time_ns, message_or_bytes)`` for every intact message."""
@@ -774,3 +919,7 @@ def bag_summary(path: str | os.PathLike) -> dict:
 
 def now_ns() -> int:
     return time.time_ns()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

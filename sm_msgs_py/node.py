@@ -2,8 +2,13 @@
 
 Nodes are thin shells; this keeps their shells short and alike:
 ``run(MyNode)`` configures the ROS environment, spins until SIGINT/SIGTERM or until the node
-asks to finish, and shuts down cleanly. :class:`Rejections` counts malformed input and logs
-a throttled warning naming the field and value, so a node keeps serving good messages.
+asks to finish, and shuts down cleanly: its own signal handlers only stop the spin, so
+``close()`` still runs with a live context (a last partial batch is published, not lost), the
+final counters are published and acknowledged, and the process exits 0. :class:`Rejections`
+counts malformed input and logs a throttled warning naming the field and value, so a node keeps
+serving good messages; ``guarded`` callbacks also catch any other exception (counted as
+``unexpected``, logged with its traceback) and account DDS sequence numbers (gaps, messages
+missed before the first one). :class:`Latched` keeps the first consistent once-published input.
 
 Parameters the ROS way (:meth:`SmNode.param`): typed from the default, described, ranged
 (``integer_range`` / ``floating_point_range``, shown by ``ros2 param describe``), read-only unless
@@ -20,9 +25,11 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import sys
 import threading
 import time
+import traceback
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
@@ -36,11 +43,15 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException  # noqa: E402
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.publisher import Publisher  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
 from . import codecs, topics  # noqa: E402
 from .errors import ContractError  # noqa: E402
+from .reliability import SequenceTracker, topic_key  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 
 
@@ -104,23 +115,47 @@ class Rejections:
         self.period = period
         self.counts: Counter[str] = Counter()
         self._last = 0.0
+        self._last_unexpected = 0.0
+        self.unexpected_count = 0
         self._lock = threading.Lock()
 
-    def reject(self, topic: str, error: Exception) -> None:
-        """Count a rejected message on ``topic`` (relative names are resolved: the counters and the
-        warning name the topic as it is on the graph, namespace included)."""
+    def _resolve(self, topic: str) -> str:
         if not topic.startswith("/"):
             try:
-                topic = self.node.resolve_topic_name(topic)
+                return self.node.resolve_topic_name(topic)
             except Exception:  # noqa: BLE001 - a name rcl cannot resolve is still worth counting
                 pass
+        return topic
+
+    def reject(self, topic: str, error: Exception, always: bool = False) -> None:
+        """Count a rejected message on ``topic`` (relative names are resolved: the counters and the
+        warning name the topic as it is on the graph, namespace included); warn throttled, or
+        ``always`` for rare events that matter (a conflicting latched input)."""
+        topic = self._resolve(topic)
         with self._lock:
             self.counts[topic] += 1
             now = time.monotonic()
-            if now - self._last >= self.period:
+            if always or now - self._last >= self.period:
                 self._last = now
                 self.node.get_logger().warning(
                     f"rejected a message on {topic} ({self.counts[topic]} so far): {error}")
+
+    def unexpected(self, topic: str, error: BaseException) -> None:
+        """Last resort: an exception no decoder foresaw. Counted like a rejection (and apart as
+        ``unexpected``), logged with its traceback at most once per period; the node goes on."""
+        topic = self._resolve(topic)
+        with self._lock:
+            self.counts[topic] += 1
+            self.unexpected_count += 1
+            now = time.monotonic()
+            log = now - self._last_unexpected >= self.period
+            if log:
+                self._last_unexpected = now
+        if log:
+            tb = "".join(traceback.format_exception(type(error), error, error.__traceback__, limit=4))
+            self.node.get_logger().error(
+                f"unexpected {type(error).__name__} handling a message on {topic} "
+                f"({self.unexpected_count} so far); message dropped, node goes on:\n{tb}")
 
     @property
     def total(self) -> int:
@@ -133,14 +168,61 @@ class Rejections:
             return dict(self.counts)
 
 
+class CountingPublisher(Publisher):
+    """A publisher that counts what it published, so a run can compare it with what arrived."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.published = 0
+
+    def publish(self, msg: Any) -> None:
+        super().publish(msg)
+        self.published += 1
+
+
+_UNCOUNTED = ("/parameter_events", "/rosout")
+
+
+class Latched:
+    """A once-published input (world description, probe grid, probe positions): the first
+    consistent message wins. An identical repeat (a restarted publisher) is accepted silently; a
+    different one is rejected, counted (``conflicts``) and warned about with the topic's
+    publishers, and the accepted value stays. A genuine change of world is a new run."""
+
+    def __init__(self, node: "SmNode", topic: str, equal: Callable[[Any, Any], bool] | None = None) -> None:
+        self.node = node
+        self.topic = topic
+        self.value: Any = None
+        self.conflicts = 0
+        self._equal = equal or (lambda a, b: a == b)
+        node.latched_inputs.append(self)
+
+    def offer(self, value: Any) -> bool:
+        """True when ``value`` became (or already is) the accepted one; False (counted, warned)
+        when it conflicts."""
+        if self.value is None:
+            self.value = value
+            return True
+        if self._equal(self.value, value):
+            return True
+        self.conflicts += 1
+        self.node.rejections.reject(self.topic, ContractError(
+            self.topic, "a different message", "conflicts with the one accepted first; kept the first "
+            f"(publishers now: {self.node.publishers_of(self.topic)}). A new world is a new run"), always=True)
+        return False
+
+
 class SmNode(Node):
     """A project node: typed, ranged parameters with descriptions, rejection counter, diagnostics."""
 
     executor_threads = 1  # > 1: spin a MultiThreadedExecutor (explicit callback groups needed)
 
     def __init__(self, name: str, diagnostics_period: float = 1.0) -> None:
+        self._counted: list[CountingPublisher] = getattr(self, "_counted", [])
         super().__init__(name)
         self.rejections = Rejections(self)
+        self.sequences = SequenceTracker()
+        self.latched_inputs: list[Latched] = []
         self._param_specs: dict[str, ParamSpec] = {}
         self._param_handlers: dict[str, Callable[[Any], None]] = {}
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -223,27 +305,86 @@ class SmNode(Node):
             if handler is not None:
                 handler(p.value)
 
+    def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any, **kwargs: Any) -> Publisher:
+        """Every publisher of a project node counts its messages (``published.<topic>``)."""
+        kwargs.setdefault("publisher_class", CountingPublisher)
+        pub = super().create_publisher(msg_type, topic, qos_profile, **kwargs)
+        if isinstance(pub, CountingPublisher) and not pub.topic_name.startswith(_UNCOUNTED):
+            if not hasattr(self, "_counted"):
+                self._counted = []
+            self._counted.append(pub)
+        return pub
+
     def counters(self) -> dict[str, float]:
         """Node-specific counters; subclasses extend."""
         return {}
 
-    def publish_diagnostics(self) -> None:
+    def waiting_for(self) -> str:
+        """What the node waits for now ('' when it is making progress); the launcher names it on a stall."""
+        return ""
+
+    def publishers_of(self, topic: str) -> str:
+        """The publishers of ``topic`` on the graph, as 'namespace/node (gid ...)' (rclpy's message
+        info carries no publisher gid, so a warning names them all)."""
+        try:
+            infos = self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
+        except Exception:  # noqa: BLE001 - a graph query failure only costs the names
+            return "unknown"
+        names = []
+        for info in infos:
+            gid = bytes(info.endpoint_gid).hex()[:24]
+            ns = info.node_namespace.rstrip("/")
+            names.append(f"{ns}/{info.node_name} (gid {gid})")
+        return ", ".join(names) or "none"
+
+    def reliability_counters(self) -> dict[str, float]:
+        """Published and matched per publisher, gaps and late matches per subscription."""
+        values: dict[str, float] = {"unexpected": self.rejections.unexpected_count,
+                                    "gaps": sum(self.sequences.gaps.values()),
+                                    "conflicts": sum(x.conflicts for x in self.latched_inputs)}
+        for pub in self._counted:
+            values[topic_key("published", pub.topic_name)] = pub.published
+            values[topic_key("matched", pub.topic_name)] = pub.get_subscription_count()
+        for topic, n in list(self.sequences.gaps.items()):
+            values[topic_key("gaps", topic)] = n
+        for topic, n in list(self.sequences.missed_before_first.items()):
+            values[topic_key("missed_before_first", topic)] = n
+        return values
+
+    def publish_diagnostics(self, final: bool = False) -> None:
         counts = self.rejections.snapshot()
         values = {"rejected": sum(counts.values()), **self.counters()}
         for topic, n in counts.items():
             values[f"rejected{topic.replace('/', '.')}"] = n
-        self._diag_pub.publish(codecs.encode_metrics(values, self.get_name(), stamp_ns=self.now_ns()))
+        values.update(self.reliability_counters())
+        values["final"] = int(final)
+        # this message itself counts: published./diagnostics is incremented by publish()
+        values[topic_key("published", self._diag_pub.topic_name)] = self._diag_pub.published + 1
+        self._diag_pub.publish(codecs.encode_metrics(values, self.get_name(), message=self.waiting_for()[:200],
+                                                     stamp_ns=self.now_ns()))
 
     def now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
-    def guarded(self, topic: str, handler: Callable[[Any], None]) -> Callable[[Any], None]:
-        """Wrap a subscription callback: a ContractError rejects and counts, never kills the node."""
-        def callback(msg: Any) -> None:
+    def guarded(self, topic: str, handler: Callable[[Any], None]) -> Callable[[Any, Any], None]:
+        """Wrap a subscription callback: sequence numbers are accounted; a ContractError rejects
+        and counts; any other exception is the last resort (counted, logged); none kills the node."""
+        name = topic
+        if not topic.startswith("/"):
             try:
+                name = self.resolve_topic_name(topic)
+            except Exception:  # noqa: BLE001
+                pass
+
+        def callback(msg: Any, info: Any) -> None:
+            try:
+                seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
+                self.sequences.see(name, int(seq) if seq is not None else None)
                 handler(msg)
             except ContractError as exc:
                 self.rejections.reject(topic, exc)
+            except Exception as exc:  # noqa: BLE001 - the last resort: log, count, go on
+                self.rejections.unexpected(topic, exc)
         return callback
 
     def finish(self, code: int = 0) -> None:
@@ -252,7 +393,34 @@ class SmNode(Node):
         self.finished.set()
 
     def close(self) -> None:
-        """Release resources before shutdown (threads, files); subclasses extend."""
+        """Release resources before shutdown (threads, files, a last partial batch); subclasses
+        extend. Runs while the context is still valid, so it may publish."""
+
+    def shutdown(self, ack_timeout: float = 3.0) -> None:
+        """close(), then the final counters; wait until every matched reader acknowledged."""
+        try:
+            self.close()
+        finally:
+            self.publish_diagnostics(final=True)
+            deadline = time.monotonic() + ack_timeout
+            for pub in self._counted:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                try:
+                    pub.wait_for_all_acked(Duration(seconds=left))
+                except Exception:  # noqa: BLE001 - best effort at shutdown
+                    pass
+
+
+def _stop_on_signals(stop: threading.Event) -> dict[int, Any]:
+    """SIGINT/SIGTERM only stop the spin (rclpy's own handlers would invalidate the context
+    before close() flushes); a second signal interrupts at once."""
+    def on_signal(signum: int, _frame: Any) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+    return {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
 
 
 def make_executor(node: SmNode):
@@ -264,12 +432,17 @@ def make_executor(node: SmNode):
 def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, threads: int | None = None) -> int:
     """Init rclpy, spin the node until SIGINT/SIGTERM or ``node.finish()``, shut down cleanly.
 
-    A :class:`ParameterError` at start is logged (node, parameter, value) and exits with code 2.
-    The executor is shut down before the node is destroyed. ``threads`` is ignored (the node's
-    class says what executor it needs).
+    A :class:`ParameterError` at start is logged (node, parameter, value) and exits with code 2;
+    another refused setting (a ValueError or OSError from the node, e.g. resume without a
+    checkpoint) exits 1 with its one-line reason. SIGINT/SIGTERM stop the spin only; then the
+    executor is shut down, ``close()`` runs with a valid context, the final counters are
+    published and acknowledged, and the code is 0. ``threads`` is ignored (the node's class says
+    what executor it needs).
     """
     ros_env.bind_to_parent()  # before rclpy.init: no DDS thread exists yet
-    rclpy.init(args=list(sys.argv if args is None else args))
+    rclpy.init(args=list(sys.argv if args is None else args), signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    previous = _stop_on_signals(stop)
     node = None
     executor = None
     code = 0
@@ -277,21 +450,31 @@ def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, t
         node = node_factory()
         executor = make_executor(node)
         executor.add_node(node)
-        while rclpy.ok() and not node.finished.is_set():
+        while rclpy.ok() and not node.finished.is_set() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
         code = node.exit_code
     except ParameterError as exc:
         rclpy.logging.get_logger(exc.node).fatal(str(exc))
         code = 2
+    except (ValueError, OSError) as exc:
+        if node is not None:
+            raise
+        print(f"[{getattr(node_factory, '__name__', 'node')}] cannot start: {exc}", file=sys.stderr, flush=True)
+        code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         code = node.exit_code if node is not None else 0
     finally:
         if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
+            executor.shutdown(timeout_sec=5.0)  # callbacks still running finish first
         if node is not None:
             try:
-                node.close()
+                if rclpy.ok():
+                    node.shutdown()
+                else:
+                    node.close()
             finally:
                 node.destroy_node()
         rclpy.try_shutdown()
+        for s, h in previous.items():
+            signal.signal(s, h)
     return code

@@ -24,9 +24,9 @@ from visualization_msgs.msg import MarkerArray
 
 from sm_msgs_py import codecs, topics
 from sm_msgs_py.errors import ContractError
-from sm_msgs_py.node import SmNode, run
+from sm_msgs_py.node import Latched, SmNode, run
 
-from sm_learner.metrics import dissimilarities
+from sm_learner.metrics import dissimilarities, q_p
 from sm_learner.visual import encoding_points, position_colours, projection_markers
 
 
@@ -44,6 +44,8 @@ class EvaluatorNode(SmNode):
         self.pending: np.ndarray | None = None
         self.visualize = bool(self.param("publish_visualization", True,
                                          "publish h as a PointCloud2 and its projection into P as a MarkerArray"))
+        self.positions_input = Latched(self, topics.PROBE_POSITION.name, np.array_equal)
+        self.degenerate = 0
         self.pub_metrics = self.create_publisher(DiagnosticArray, topics.METRICS.name, topics.METRICS.qos)
         if self.visualize:
             self.pub_cloud = self.create_publisher(PointCloud2, topics.ENCODING_CLOUD.name, topics.ENCODING_CLOUD.qos)
@@ -59,7 +61,13 @@ class EvaluatorNode(SmNode):
                                  topics.ENCODING.subscription_qos())
 
     def on_positions(self, msg: Float32MultiArray) -> None:
-        self.positions = codecs.decode_matrix(msg, "probe", "position").astype(np.float64)
+        positions = codecs.decode_matrix(msg, "probe", "position").astype(np.float64)
+        if positions.shape[0] < 2 or np.ptp(positions, axis=0).max() <= 0:
+            raise ContractError("layout.dim[probe].size", positions.shape[0],
+                                "a probe grid needs at least 2 distinct positions")
+        if not self.positions_input.offer(positions):
+            return  # the first consistent grid stays
+        self.positions = self.positions_input.value
         if self.pending is not None and self._fresh_status():
             h, self.pending = self.pending, None
             self._evaluate(h)
@@ -106,7 +114,14 @@ class EvaluatorNode(SmNode):
         if h.shape[0] != self.positions.shape[0]:
             raise ContractError("layout.dim[probe].size", h.shape[0],
                                 f"the probe grid has {self.positions.shape[0]} positions")
-        q = dissimilarities(h, self.positions)
+        try:
+            q = dissimilarities(h, self.positions)
+        except ValueError as exc:
+            # A degenerate encoding (every probe encoded alike): Q_h is undefined (no spread in H),
+            # Q_p still says how far h is from p. Published as NaN, counted, never raised.
+            self.degenerate += 1
+            self.get_logger().warning(f"degenerate encoding ({exc}); Q_h is NaN ({self.degenerate} so far)")
+            q = {"Q_p": q_p(h, self.positions), "Q_h": math.nan}
         step = int(self.status.get("step", -1))
         loss = float(self.status.get("loss", math.nan))
         self.last_step = step
@@ -129,7 +144,14 @@ class EvaluatorNode(SmNode):
         self.pub_projection.publish(codecs.encode_markers(specs, topics.POSITION_FRAME, stamp))
 
     def counters(self) -> dict[str, float]:
-        return {"evaluations": self.evaluations}
+        return {"evaluations": self.evaluations, "degenerate": self.degenerate}
+
+    def waiting_for(self) -> str:
+        if self.positions is None:
+            return "probe positions (/sm/probe/position)"
+        if self.evaluations == 0:
+            return "encodings (/sm/encoding) and the learner's status"
+        return ""
 
 
 def main() -> None:

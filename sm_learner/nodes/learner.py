@@ -23,7 +23,7 @@ from std_msgs.msg import Float32MultiArray, String
 
 from sm_msgs_py import codecs, topics
 from sm_msgs_py.errors import ContractError
-from sm_msgs_py.node import ParameterError, SmNode, run
+from sm_msgs_py.node import Latched, ParameterError, SmNode, run
 
 from sm_learner.data import ReplayBuffer
 from sm_learner.trainer import TrainConfig, Trainer
@@ -54,7 +54,7 @@ class LearnerNode(SmNode):
                             "starts", low=1))
         self.eval_every = int(p("eval_every", 250, "steps between two published encodings", low=1))
         self.checkpoint = str(p("checkpoint", "", "checkpoint file ('' = none)"))
-        self.resume = bool(p("resume", False, "resume from the checkpoint file if it exists"))
+        self.resume = bool(p("resume", False, "resume from the checkpoint file (an error when it does not exist)"))
         self.device = str(p("device", "", "torch device ('' = CUDA when present, else CPU)")) or None
         self.exit_when_done = bool(p("exit_when_done", False, "exit after the last step"))
         self.explicit_decay = decay > 0
@@ -63,6 +63,11 @@ class LearnerNode(SmNode):
         if self.warmup > self.capacity:
             raise ParameterError(self.get_name(), "warmup", self.warmup,
                                  f"must be <= buffer_capacity ({self.capacity}): training would never start")
+        if self.resume and not self.checkpoint:
+            raise ParameterError(self.get_name(), "resume", True, "needs a checkpoint file (checkpoint is '')")
+        if self.resume and not os.path.isfile(self.checkpoint):
+            raise ParameterError(self.get_name(), "checkpoint", self.checkpoint,
+                                 "resume=true but the file does not exist (resume never silently trains from scratch)")
         if threads > 0:
             torch.set_num_threads(threads)
 
@@ -70,6 +75,9 @@ class LearnerNode(SmNode):
         self.motor_dim: int | None = None
         self.sensation_dim: int | None = None
         self.probe: np.ndarray | None = None
+        self.world = Latched(self, topics.WORLD_DESCRIPTION.name)
+        self.probe_input = Latched(self, topics.PROBE_MOTOR.name, np.array_equal)
+        self._probe_candidates: list[np.ndarray] = []  # probe grids that came before the world description
         self.buffer: ReplayBuffer | None = None
         self.trainer: Trainer | None = None
         self.received = 0
@@ -97,18 +105,52 @@ class LearnerNode(SmNode):
     # ------------------------------------------------------------------ subscriptions (never block)
     def on_world(self, msg: String) -> None:
         desc = codecs.decode_world_description(msg)
+        if not self.world.offer(desc):
+            return
         if self.motor_dim is None:
             self.motor_dim, self.sensation_dim = len(desc.joint_names), desc.sensation_size
+        candidates, self._probe_candidates = self._probe_candidates, []
+        for probe in candidates:  # first consistent one wins
+            try:
+                self._accept_probe(probe)
+            except ContractError as exc:
+                self.rejections.reject(topics.PROBE_MOTOR.name, exc, always=True)
 
     def on_probe(self, msg: Float32MultiArray) -> None:
         probe = codecs.decode_matrix(msg, "probe", "motor", self.motor_dim)
-        with self._lock:
-            self.probe = probe
+        if self.world.value is None and self.motor_dim is None:
+            if len(self._probe_candidates) < 8:
+                self._probe_candidates.append(probe)  # judged once the world description is here
+            return
+        self._accept_probe(probe)
+
+    def _accept_probe(self, probe: np.ndarray) -> None:
+        """A probe grid must fit the world description (motor size and ranges); the first that
+        fits wins and a different later one is rejected (:class:`Latched`)."""
+        if self.motor_dim is not None and probe.shape[1] != self.motor_dim:
+            raise ContractError("layout.dim[motor].size", probe.shape[1], f"the motor has {self.motor_dim} components")
+        desc = self.world.value
+        if desc is not None:
+            low, high = np.asarray(desc.motor_low), np.asarray(desc.motor_high)
+            bad = (probe < low - 1e-6) | (probe > high + 1e-6)
+            if bad.any():
+                r, c = map(int, np.argwhere(bad)[0])
+                raise ContractError(f"data[{r},{desc.joint_names[c]}]", float(probe[r, c]),
+                                    f"outside the world's motor range [{low[c]}, {high[c]}]")
+        if self.probe_input.offer(probe):
+            with self._lock:
+                self.probe = self.probe_input.value
 
     def on_transitions(self, msg: Float32MultiArray) -> None:
         batch = codecs.decode_transitions(msg, self.motor_dim, self.sensation_dim)
         if self.motor_dim is None:  # no world description (e.g. a real arm): the first batch fixes the sizes
             self.motor_dim, self.sensation_dim = batch.m_t.shape[1], batch.s_t.shape[1]
+            candidates, self._probe_candidates = self._probe_candidates, []
+            for probe in candidates:
+                try:
+                    self._accept_probe(probe)
+                except ContractError as exc:
+                    self.rejections.reject(topics.PROBE_MOTOR.name, exc, always=True)
         self.queue.append(batch)
         with self._lock:
             self.received += len(batch)
@@ -185,7 +227,8 @@ class LearnerNode(SmNode):
         self.pub_status.publish(codecs.encode_metrics(
             {"step": step, "loss": self.last_loss, "lr": float(np.asarray(tr.lr()).reshape(-1)[0]),
              "buffer": len(self.buffer) if self.buffer is not None else 0, "received": received,
-             "rejected": self.rejections.total, "steps_per_s": self._rate, "done": int(self.done)},
+             "rejected": self.rejections.total,
+             "gaps": self.sequences.gaps[topics.TRANSITIONS.name], "steps_per_s": self._rate, "done": int(self.done)},
             self.get_name(), stamp_ns=self.now_ns()))
         if probe is not None and probe.shape[1] != tr.motor_dim:
             self.rejections.reject(topics.PROBE_MOTOR.name, ContractError(
@@ -203,9 +246,24 @@ class LearnerNode(SmNode):
         return {"received": received, "buffer": len(self.buffer) if self.buffer is not None else 0,
                 "step": step, "queued": len(self.queue)}
 
+    def waiting_for(self) -> str:
+        if self.done:
+            return ""
+        if self.trainer is None:
+            have = len(self.buffer) if self.buffer is not None else 0
+            return f"transitions (warm-up {have + sum(len(b) for b in self.queue)}/{self.warmup})"
+        if self.probe is None:
+            return "probe grid (/sm/probe/motor): no encoding can be published"
+        return ""
+
     def close(self) -> None:
+        """Stop training and save the checkpoint, so an interrupted run can resume where it was."""
         self._stop.set()
         self.thread.join(timeout=10)
+        tr = self.trainer
+        if self.checkpoint and tr is not None and tr.step_count > 0 and not self.thread.is_alive():
+            tr.save(self.checkpoint)
+            self.get_logger().info(f"saved {self.checkpoint} at step {tr.step_count}")
 
 
 def main() -> None:

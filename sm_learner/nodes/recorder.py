@@ -11,11 +11,16 @@ subscribed at start with the contract's QoS (transient local for latched topics,
 when the recorder starts late). Topics whose type is only known at run time (/sm/sensation) are
 found on the graph every 0.5 s and subscribed when they appear, with a QoS adapted to the offers.
 SIGINT and SIGTERM stop it cleanly: the bag is completed with its summary and indexes.
-Counters (messages written per topic) go to /diagnostics every second.
+Counters (messages written per topic, publishers matched, sequence gaps) go to /diagnostics
+every second. Completeness: DDS sequence numbers tell, per topic and publisher, what was missed
+before the first message and lost in between; :meth:`Recorder.close` writes that report into the
+bag (MCAP metadata record ``sm_recorder``), so the bag says exactly what it does not hold. The
+chunk in progress is flushed every ``flush_period`` s, so a SIGKILL loses at most that much.
 """
 from __future__ import annotations
 
 import datetime
+import json
 import os
 import signal
 import sys
@@ -35,6 +40,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
 from sm_msgs_py import bag, codecs, topics  # noqa: E402
+from sm_msgs_py.reliability import SequenceTracker, topic_key  # noqa: E402
 
 NODE_NAME = "sm_recorder"
 DISCOVERY_PERIOD_S = 0.5
@@ -102,7 +108,13 @@ class Recorder(Node):
         self.wanted = {self.resolve_topic_name(str(t)): str(t) for t in self.get_parameter("topics").value}
         if not self.wanted:
             raise ValueError(f"{NODE_NAME}: parameter topics=[]: nothing to record")
+        self.declare_parameter("flush_period", 1.0, ParameterDescriptor(
+            description="seconds between two flushes of the chunk in progress (what a SIGKILL can lose)", **ro))
+        flush_period = float(self.get_parameter("flush_period").value)
+        if not flush_period > 0:
+            raise ValueError(f"{NODE_NAME}: parameter flush_period={flush_period}: must be > 0")
         self.writer = bag.BagWriter(self.output)
+        self.sequences = SequenceTracker()
         self.get_logger().info(f"recording {len(self.wanted)} topic(s) to {os.path.abspath(self.output)}")
         self._subs: dict[str, Any] = {}
         self._lock = threading.Lock()
@@ -117,6 +129,7 @@ class Recorder(Node):
         self._diag_pub = self.create_publisher(codecs.DiagnosticArray, topics.DIAGNOSTICS.name, topics.DIAGNOSTICS.qos)
         self._discovery_timer = self.create_timer(DISCOVERY_PERIOD_S, self._discover)
         self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_counters)
+        self._flush_timer = self.create_timer(flush_period, self._flush)
         if self._pending:
             self.get_logger().info(f"waiting for the type of {sorted(self._pending)} on the graph")
 
@@ -136,9 +149,13 @@ class Recorder(Node):
         offers = self._offers(name)
         self.writer.add_topic(name, type_name, offers or [offered or qos])
 
+        diag = bag._full_name(type_name) == "diagnostic_msgs/msg/DiagnosticArray"  # one stream per node name
+
         def callback(data: bytes, info: Any) -> None:  # two arguments: rclpy passes the message info
             recv = time.time_ns()
-            sent = int(info.get("source_timestamp", 0)) if isinstance(info, dict) else 0
+            sent = int(info.get("source_timestamp", 0) or 0) if isinstance(info, dict) else 0
+            seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
+            self.sequences.see(name, int(seq) if seq is not None else None, self._stream(data) if diag else None)
             if not self.writer.closed:
                 self.writer.write_raw(name, data, recv, sent or recv)
 
@@ -153,9 +170,40 @@ class Recorder(Node):
             self._pending.discard(name)
             self._subscribe(name, type_name, adapt_qos(offers))
 
+    @staticmethod
+    def _stream(data: bytes) -> Any:
+        """Publishers of a DiagnosticArray topic (/diagnostics: every node) told apart by status name."""
+        try:
+            msg = bag.deserialize(data, "diagnostic_msgs/msg/DiagnosticArray")
+            return msg.status[0].name if msg.status else ""
+        except Exception:  # noqa: BLE001 - undecodable bytes are still recorded, as they came
+            return None
+
+    def _flush(self) -> None:
+        if not self.writer.closed:
+            self.writer.flush()
+
+    def completeness(self) -> dict[str, Any]:
+        """What the bag holds against what the publishers sent, per topic (from sequence numbers)."""
+        per = self.sequences.as_dict()
+        return {"recorded": dict(self.writer.counts), "per_topic": per,
+                "missed_before_first": sum(v["missed_before_first"] for v in per.values()),
+                "gaps": sum(v["gaps"] for v in per.values()), "pending_topics": sorted(self._pending),
+                "by_publisher": {f"{t}|{k}": dict(c) for (t, k), c in self.sequences.by_stream.items()}}
+
     # -- counters
     def counters(self) -> dict[str, int]:
         counts = {f"written{t}": n for t, n in self.writer.counts.items()}
+        for t, sub in self._subs.items():
+            try:
+                counts[topic_key("matched", t)] = sub.get_publisher_count()
+            except Exception:  # noqa: BLE001
+                pass
+        for t, n in self.sequences.gaps.items():
+            counts[topic_key("gaps", t)] = n
+        for t, n in self.sequences.missed_before_first.items():
+            counts[topic_key("missed_before_first", t)] = n
+        counts["gaps"] = sum(self.sequences.gaps.values())
         counts["messages_written"] = sum(self.writer.counts.values())
         counts["topics_recorded"] = len(self.writer.counts)
         counts["topics_pending"] = len(self._pending)
@@ -170,7 +218,16 @@ class Recorder(Node):
     def close(self) -> None:
         """Complete the bag (summary, indexes); idempotent."""
         if not self.writer.closed:
+            report = self.completeness()
+            try:
+                self.writer.add_metadata("sm_recorder", {k: json.dumps(v) for k, v in report.items()})
+            except ValueError:
+                pass  # a signal closed the writer in between
             self.writer.close()
+            if report["gaps"] or report["missed_before_first"]:
+                self.get_logger().warning(
+                    f"not recorded: {report['missed_before_first']} message(s) published before the recorder "
+                    f"matched, {report['gaps']} lost in between (per topic in the bag's sm_recorder metadata)")
             total = sum(self.writer.counts.values())
             self.get_logger().info(f"closed {self.output}: {total} message(s) on {len(self.writer.counts)} topic(s)")
 

@@ -44,7 +44,7 @@ from typing import Any, Iterable, Optional, Sequence
 import numpy as np
 
 from sm_msgs_py import codecs, topics
-from sm_msgs_py.bag import BagDamagedWarning, BagReader
+from sm_msgs_py.bag import BagDamagedWarning, BagReader, bag_files
 from sm_msgs_py.errors import ContractError
 
 from ..data import TransitionData

@@ -28,6 +28,8 @@ import yaml
 
 from sm_msgs_py import ros_env
 
+from . import launch_checks
+
 NODE_MODULES = {
     "recorder": "sm_learner.nodes.recorder",
     "simulator": "sm_sim.nodes.simulator",
@@ -102,6 +104,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--dry-run", action="store_true",
                     help="with --robot: the explorer prints its commands and sends nothing to the arm")
     add_foxglove_args(ap)
+    ap.add_argument("--stall-timeout", type=float, default=60.0,
+                    help="fail the run when no node made progress for this many seconds (0: never)")
     return ap.parse_args(argv)
 
 
@@ -351,16 +355,19 @@ def start_node(name: str, config: dict[str, Any], run_dir: Path, env: dict[str, 
     return Proc(name, popen, log, expected_exit=ends_itself)
 
 
-def stop_all(procs: list[Proc], grace: float = 15.0) -> None:
+def stop_all(procs: list[Proc], grace: float = 15.0, idle=None) -> None:
     """SIGINT the nodes stage by stage, upstream first (the explorer, then the simulator, which
     publishes its last partial batch, then learner and evaluator, the recorder last, so it keeps
-    the final messages); SIGKILL any that outlive ``grace``."""
+    the final messages); SIGKILL any that outlive ``grace``. ``idle()`` runs while waiting (the
+    observer takes the nodes' final counters)."""
     stages = (("explorer",), ("simulator", "robot"), ("fake_arm", "learner", "evaluator"), ("recorder", "foxglove"))
     for stage in stages:
         group = [p for p in procs if p.name in stage and p.popen.poll() is None]
         for p in group:
             p.popen.send_signal(signal.SIGINT)
         deadline = time.monotonic() + grace
+        while idle is not None and any(p.popen.poll() is None for p in group) and time.monotonic() < deadline:
+            idle()
         for p in group:
             try:
                 p.popen.wait(timeout=max(0.1, deadline - time.monotonic()))
@@ -375,6 +382,7 @@ class Observed:
     metrics: list[dict[str, float]] = field(default_factory=list)
     learner: dict[str, float] = field(default_factory=dict)
     diagnostics: dict[str, dict[str, float]] = field(default_factory=dict)
+    waiting: dict[str, str] = field(default_factory=dict)  # what each node says it waits for
     encoding: Any = None
     positions: Any = None
 
@@ -407,6 +415,7 @@ def make_observer(observed: Observed, namespace: str = "/"):
                 except ValueError:
                     pass
             observed.diagnostics[status.name] = values
+            observed.waiting[status.name] = status.message if status.name != "sm_recorder" else ""
 
     node.create_subscription(DiagnosticArray, topics.METRICS.name,
                              safe(lambda m: observed.metrics.append(codecs.decode_metrics(m))), topics.METRICS.qos)
@@ -472,7 +481,7 @@ def progress_line(config: dict[str, Any], obs: Observed, elapsed: float) -> str:
 
 # ---------------------------------------------------------------------- outputs
 def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: list[Proc], status: str,
-                  failed: list[str], elapsed: float) -> dict[str, Any]:
+                  failed: list[str], elapsed: float, stalled: str = "") -> dict[str, Any]:
     import csv
 
     metrics_csv = run_dir / "metrics.csv"
@@ -505,9 +514,16 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
     rejected = {name: int(v.get("rejected", 0)) for name, v in obs.diagnostics.items()}
     final = dict(obs.metrics[-1]) if obs.metrics else {}
     checkpoint_param = str(config["_params"]["learner"].get("checkpoint") or "")
+    present = config["nodes"] + config.get("remote_nodes", [])
+    checks = launch_checks.run_checks(present, final, len(obs.metrics), bag_path, obs.diagnostics)
+    if status == "completed" and launch_checks.failed_checks(checks):
+        status = "incomplete"  # it ran to the end, but a check failed: never reported as success
     summary = {
         "status": status,
+        "checks": checks,
         "failed_nodes": failed,
+        "stalled": stalled or None,
+        "exit_codes": {p.name: p.popen.returncode for p in procs},
         "elapsed_s": round(elapsed, 2),
         "run_dir": str(run_dir),
         "config": {k: v for k, v in config.items() if not k.startswith("_")},
@@ -520,6 +536,9 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
                         "received_by_learner": int(max(obs.learner.get("received", 0),
                                                        obs.diagnostics.get("sm_learner", {}).get("received", 0))),
                         "rejected": sum(rejected.values()), "rejected_by_node": rejected},
+        "sequence_gaps": launch_checks.gaps_by_node(obs.diagnostics),
+        "unexpected_errors": {n: int(v.get("unexpected", 0)) for n, v in obs.diagnostics.items() if v.get("unexpected")},
+        "latched_conflicts": {n: int(v.get("conflicts", 0)) for n, v in obs.diagnostics.items() if v.get("conflicts")},
         "paths": {"bag": str(bag_path), "checkpoint": (checkpoint_param if checkpoint_param and Path(checkpoint_param).is_file()
                                                 else None),
                   "metrics": str(metrics_csv), "plots": plots, "logs": {p.name: str(p.log) for p in procs}},
@@ -562,6 +581,31 @@ def join_line(domain: int) -> str:
             f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')}")
 
 
+def prepare_reliability(config: dict[str, Any]) -> None:
+    """Refuse impossible settings before anything starts; tell the explorer how many command
+    readers to wait for (the simulator and the recorder), so the bag holds every command."""
+    present = config["nodes"] + config["remote_nodes"]
+    launch_checks.refuse_impossible(config, present)
+    config["_params"]["explorer"].setdefault("subscribers", launch_checks.explorer_readers(present))
+
+
+def graph_unready(observer, obs: Observed, need: dict[str, int], publishers: dict) -> dict[str, Any]:
+    """Subscriptions not yet seen on the graph, and publishers (as the nodes report) not yet matched."""
+    missing: dict[str, Any] = {t: n for t, n in need.items() if observer.count_subscribers(t) < n}
+    missing.update(launch_checks.unmatched(publishers, obs.diagnostics))
+    return missing
+
+
+def final_report(summary: dict[str, Any]) -> str:
+    """The launcher's last line: every check of summary.json, failed ones with their reason."""
+    parts = []
+    for name, c in summary["checks"].items():
+        parts.append(f"{name} {c['status']}" + (f" ({c['detail']})" if c["status"] == "failed" else ""))
+    if summary.get("stalled"):
+        parts.append(f"stalled: {summary['stalled']}")
+    return f"[sm-launch] {summary['status']}; checks: " + "; ".join(parts)
+
+
 def run_id(config: dict[str, Any]) -> str:
     return f"{time.strftime('%Y%m%d-%H%M%S')}-{config['world']}-{config['exploration']}-s{config['seed']}"
 
@@ -570,8 +614,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     config = resolve(args)
     run_dir = Path(args.run_dir or (REPO_BAGS / run_id(config))).resolve()
-    (run_dir / "logs").mkdir(parents=True, exist_ok=True)
     config["_params"] = node_parameters(config, run_dir)
+    prepare_reliability(config)  # refuses impossible settings before anything is created or started
+    (run_dir / "logs").mkdir(parents=True, exist_ok=True)
 
     if args.discovery:
         os.environ["SM_DISCOVERY"] = args.discovery
@@ -587,7 +632,7 @@ def main(argv: list[str] | None = None) -> int:
     obs = Observed()
     observer = make_observer(obs, config["namespace"])
     procs: list[Proc] = []
-    status, failed = "completed", []
+    status, failed, stalled = "completed", [], ""
     t0 = time.monotonic()
     print(f"[sm-launch] run {run_dir}  domain {domain}  discovery {os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}"
           f"  namespace {config['namespace']}  nodes {','.join(config['nodes'])}", flush=True)
@@ -598,10 +643,11 @@ def main(argv: list[str] | None = None) -> int:
                 procs.append(start_node(name, config, run_dir, env))
         present = config["nodes"] + config["remote_nodes"]  # local and remote nodes of the graph
         need = readiness(present) if "explorer" in config["nodes"] else {}
+        publishers = launch_checks.publisher_readiness(present) if "explorer" in config["nodes"] else {}
         deadline = time.monotonic() + args.ready_timeout
-        while need:
+        while need or publishers:
             rclpy.spin_once(observer, timeout_sec=0.1)
-            missing = {t: n for t, n in need.items() if observer.count_subscribers(t) < n}
+            missing = graph_unready(observer, obs, need, publishers)
             dead = [p.name for p in procs if p.popen.poll() is not None]
             if not missing or dead:
                 break
@@ -615,6 +661,7 @@ def main(argv: list[str] | None = None) -> int:
         (run_dir / "pids.json").write_text(json.dumps({p.name: p.popen.pid for p in procs}))
         next_status = 0.0
         done_since: float | None = None
+        stall = launch_checks.StallWatch(args.stall_timeout, time.monotonic())
         while True:
             rclpy.spin_once(observer, timeout_sec=0.1)
             now = time.monotonic()
@@ -626,6 +673,13 @@ def main(argv: list[str] | None = None) -> int:
                           f"Last lines of {p.log}:\n{p.tail()}", file=sys.stderr, flush=True)
             if failed:
                 status = "failed"
+                break
+            stuck = stall.check(obs.diagnostics, obs.waiting, now)
+            if stuck is not None:
+                stalled = stuck[1]
+                failed.append(stuck[0])
+                status = "stalled"
+                print(f"[sm-launch] stalled: {stalled}; stopping the graph", file=sys.stderr, flush=True)
                 break
             if now >= next_status:
                 print(progress_line(config, obs, now - t0), flush=True)
@@ -656,10 +710,12 @@ def main(argv: list[str] | None = None) -> int:
         status = "interrupted"
         print("\n[sm-launch] interrupted; stopping the graph", flush=True)
     finally:
-        stop_all(procs)
+        stop_all(procs, idle=lambda: rclpy.spin_once(observer, timeout_sec=0.05))
+        for _ in range(10):  # counters still queued
+            rclpy.spin_once(observer, timeout_sec=0.02)
         for p in procs:
             rc = p.popen.returncode
-            if rc not in (0, None, -signal.SIGINT) and p.name not in failed and status != "interrupted":
+            if rc not in (0, None) and p.name not in failed:  # every node exits 0 on SIGINT
                 failed.append(p.name)
         elapsed = time.monotonic() - t0
         try:
@@ -668,7 +724,8 @@ def main(argv: list[str] | None = None) -> int:
             rclpy.try_shutdown()
     if failed and status == "completed":
         status = "failed"
-    summary = write_outputs(config, run_dir, obs, procs, status, failed, elapsed)
+    summary = write_outputs(config, run_dir, obs, procs, status, failed, elapsed, stalled)
+    status = summary["status"]
     f = summary["final"]
     q_text = ("Q unavailable (no ground truth)" if q_unavailable(config)
               else f"Q_p {_fmt(f['Q_p'])}  Q_h {_fmt(f['Q_h'])}")
@@ -677,9 +734,11 @@ def main(argv: list[str] | None = None) -> int:
           f"  (discarded {summary['transitions']['discarded']}, rejected {summary['transitions']['rejected']})")
     print(f"[sm-launch] run directory: {run_dir}")
     if failed:
-        print(f"[sm-launch] failed node(s): {', '.join(failed)}", file=sys.stderr)
+        print(f"[sm-launch] failed node(s): {', '.join(failed)}", file=sys.stderr, flush=True)
+    print(final_report(summary), flush=True)
+    if failed:
         return 1
-    return 130 if status == "interrupted" else (2 if status == "timeout" else 0)
+    return {"interrupted": 130, "timeout": 2, "incomplete": 3}.get(status, 0)
 
 
 if __name__ == "__main__":

@@ -222,11 +222,17 @@ class SimulatorNode(SmNode):
 
     def close(self) -> None:
         self.flush()  # a partial batch of valid transitions is published, not lost, at shutdown
+        self._publish_status(0.0)  # and the final counters the explorer and the launcher compare
+
+    def waiting_for(self) -> str:
+        return "motor commands" if self.messages == 0 else ""
 
     def counters(self) -> dict[str, float]:
         c = self.exploration.counters
         return {"messages": self.messages, "commands": self.commands, "attempted": c["attempted"], "valid": c["valid"],
-                "discarded": c["discarded"], "published": self.published}
+                "discarded": c["discarded"], "published": self.published,
+                "command_gaps": self.sequences.gaps[topics.MOTOR_COMMAND_BATCH.name]
+                + self.sequences.gaps[topics.MOTOR_COMMAND.name]}
 
     def _publish_status(self, period: float = 0.02) -> None:
         """Progress for the explorer's flow control (messages processed), at most every ``period`` s."""
