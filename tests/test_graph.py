@@ -144,6 +144,17 @@ def test_ctrl_c_leaves_indexed_bag_and_summary(tmp_path, signame):
     assert rc == 130, text
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["status"] == "interrupted"
+    # every node stopped cleanly (exit 0, no RCLError), and nothing was lost on the way out:
+    # the simulator's last partial batch reached the learner and the bag
+    assert summary["exit_codes"] == dict.fromkeys(summary["exit_codes"], 0), summary["exit_codes"]
+    assert summary["checks"]["transitions_complete"]["status"] == "ok", summary["checks"]
+    assert summary["checks"]["bag_complete"]["status"] == "ok", summary["checks"]
+    assert "RCLError" not in "".join((run_dir / "logs" / f).read_text() for f in ("simulator.log", "learner.log"))
+    # the learner saved its checkpoint on close, at its last step
+    from sm_learner.trainer import Trainer
+    learner = summary["node_counters"]["sm_learner"]
+    assert learner["final"] == 1
+    assert Trainer.load(run_dir / "checkpoint.pt").step_count == int(learner["step"])
     info = bag_summary(run_dir)
     assert info["indexed"] and not info["damaged"], info
     counts = info["message_counts"]

@@ -537,6 +537,7 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
                                                        obs.diagnostics.get("sm_learner", {}).get("received", 0))),
                         "rejected": sum(rejected.values()), "rejected_by_node": rejected},
         "sequence_gaps": launch_checks.gaps_by_node(obs.diagnostics),
+        "node_counters": obs.diagnostics,
         "unexpected_errors": {n: int(v.get("unexpected", 0)) for n, v in obs.diagnostics.items() if v.get("unexpected")},
         "latched_conflicts": {n: int(v.get("conflicts", 0)) for n, v in obs.diagnostics.items() if v.get("conflicts")},
         "paths": {"bag": str(bag_path), "checkpoint": (checkpoint_param if checkpoint_param and Path(checkpoint_param).is_file()
@@ -596,6 +597,17 @@ def graph_unready(observer, obs: Observed, need: dict[str, int], publishers: dic
     return missing
 
 
+def install_interrupt_handlers() -> None:
+    """SIGINT and SIGTERM raise KeyboardInterrupt once (the run is stopped in order, exit 130);
+    during the stop they are ignored, so the graph is never left half stopped."""
+    def on_signal(signum: int, _frame: Any) -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+
 def final_report(summary: dict[str, Any]) -> str:
     """The launcher's last line: every check of summary.json, failed ones with their reason."""
     parts = []
@@ -628,7 +640,12 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    rclpy.init(args=["sm_launch"])
+    from rclpy.signals import SignalHandlerOptions
+
+    # Own handlers: SIGINT/SIGTERM interrupt the watch loop, and the context stays valid so the
+    # observer still takes the nodes' final counters while they stop.
+    rclpy.init(args=["sm_launch"], signal_handler_options=SignalHandlerOptions.NO)
+    install_interrupt_handlers()
     obs = Observed()
     observer = make_observer(obs, config["namespace"])
     procs: list[Proc] = []
@@ -661,7 +678,8 @@ def main(argv: list[str] | None = None) -> int:
         (run_dir / "pids.json").write_text(json.dumps({p.name: p.popen.pid for p in procs}))
         next_status = 0.0
         done_since: float | None = None
-        stall = launch_checks.StallWatch(args.stall_timeout, time.monotonic())
+        stall = launch_checks.StallWatch(args.stall_timeout, time.monotonic(),
+                                         tuple(launch_checks.NODE_NAMES[n] for n in config["nodes"]))
         while True:
             rclpy.spin_once(observer, timeout_sec=0.1)
             now = time.monotonic()
@@ -710,9 +728,17 @@ def main(argv: list[str] | None = None) -> int:
         status = "interrupted"
         print("\n[sm-launch] interrupted; stopping the graph", flush=True)
     finally:
-        stop_all(procs, idle=lambda: rclpy.spin_once(observer, timeout_sec=0.05))
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the stop itself is not interrupted
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+        def idle() -> None:
+            if rclpy.ok():
+                rclpy.spin_once(observer, timeout_sec=0.05)
+            else:
+                time.sleep(0.05)
+        stop_all(procs, idle=idle)
         for _ in range(10):  # counters still queued
-            rclpy.spin_once(observer, timeout_sec=0.02)
+            idle()
         for p in procs:
             rc = p.popen.returncode
             if rc not in (0, None) and p.name not in failed:  # every node exits 0 on SIGINT

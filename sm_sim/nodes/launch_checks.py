@@ -97,8 +97,9 @@ class StallWatch:
     """The run stalls when none of its progress counters moved for ``timeout`` seconds; then it
     names the nodes that say what they wait for (their /diagnostics message)."""
 
-    def __init__(self, timeout: float, now: float) -> None:
+    def __init__(self, timeout: float, now: float, expected: tuple[str, ...] = ()) -> None:
         self.timeout = float(timeout)
+        self.expected = expected  # node names that must have reported before the clock runs
         self._signature: tuple = ()
         self._since = now
 
@@ -106,6 +107,9 @@ class StallWatch:
               now: float) -> tuple[str, str] | None:
         """(stalled node, message) once stalled, else None."""
         sig = tuple(diagnostics.get(n, {}).get(k) for n, keys in PROGRESS_KEYS.items() for k in keys)
+        if any(n not in diagnostics for n in self.expected):
+            self._since = now  # still starting up
+            return None
         if sig != self._signature:
             self._signature, self._since = sig, now
             return None
