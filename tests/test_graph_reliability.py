@@ -43,17 +43,17 @@ def test_the_bag_holds_every_message_every_node_published(tmp_path):
             if key.startswith("published.") and node != "sm_recorder":
                 topic = key[len("published"):].replace(".", "/")
                 published.setdefault(topic, {})[node] = int(n)
-    data_topics = {t.name for t in topics.ALL_TOPICS} - {topics.DIAGNOSTICS.name, topics.SIMULATOR_STATUS.name}
+    data_topics = {t.absolute for t in topics.ALL_TOPICS} - {topics.DIAGNOSTICS.absolute, topics.SIMULATOR_STATUS.absolute}
     for topic in data_topics:
-        if topic == topics.MOTOR_COMMAND.name:
+        if topic == topics.MOTOR_COMMAND.absolute:
             continue  # batched commands in this run
         assert counts.get(topic, 0) == sum(published[topic].values()) > 0, (topic, counts.get(topic), published[topic])
-    assert counts[topics.MOTOR_COMMAND_BATCH.name] == counters["sm_explorer"]["sent_messages"]
-    assert counts[topics.TRANSITIONS.name] == counters["sm_simulator"]["published.sm.transitions"]
+    assert counts[topics.MOTOR_COMMAND_BATCH.absolute] == counters["sm_explorer"]["sent_messages"]
+    assert counts[topics.TRANSITIONS.absolute] == counters["sm_simulator"]["published.sm.transitions"]
     # status topics published before the recorder matched are accounted for, exactly
     bag_check = summary["checks"]["bag_complete"]
-    early = bag_check["not_recorded_before_match"].get(topics.SIMULATOR_STATUS.name, 0)
-    assert counts[topics.SIMULATOR_STATUS.name] + early == published[topics.SIMULATOR_STATUS.name]["sm_simulator"]
+    early = bag_check["not_recorded_before_match"].get(topics.SIMULATOR_STATUS.absolute, 0)
+    assert counts[topics.SIMULATOR_STATUS.absolute] + early == published[topics.SIMULATOR_STATUS.absolute]["sm_simulator"]
     assert summary["sequence_gaps"] == {}
     assert summary["transitions"]["received_by_learner"] == summary["transitions"]["collected"] == 6000
 

@@ -123,7 +123,7 @@ def test_transition_check_compares_received_with_collected():
     good = launch_checks.check_transitions(present, {"sm_simulator": sim, "sm_learner": {"received": 1000, "final": 1}})
     assert good["status"] == "ok"
     bad = launch_checks.check_transitions(present, {"sm_simulator": sim, "sm_learner": {
-        "received": 900, "final": 1, topic_key("gaps", topics.TRANSITIONS.name): 1}})
+        "received": 900, "final": 1, topic_key("gaps", topics.TRANSITIONS.absolute): 1}})
     assert bad["status"] == "failed" and "received 900 of 1000" in bad["detail"] and "1 /sm/transitions" in bad["detail"]
     assert launch_checks.check_metrics(["learner", "evaluator"], {"Q_p": None, "Q_h": None}, 0)["status"] == "failed"
     assert launch_checks.check_metrics(["learner", "evaluator"], {"Q_p": 0.1, "Q_h": float("nan")}, 3)["status"] == "failed"
@@ -177,7 +177,7 @@ def test_bag_killed_at_random_moments_reads_to_the_last_chunk_and_repairs(tmp_pa
 
 
 def test_sm_bag_cli_repairs_a_folder_and_replay_reads_the_damaged_file(tmp_path):
-    from sm_learner.replay import load_bags
+    from sm_learner.nodes.replay import load_bags
 
     src = tmp_path / "run"
     src.mkdir()
@@ -199,5 +199,5 @@ def test_sm_bag_cli_repairs_a_folder_and_replay_reads_the_damaged_file(tmp_path)
     assert res.returncode == 0, res.stderr
     assert f"{n // 10} message(s)" in res.stdout and "damaged" in res.stdout
     fixed = src / "repaired" / "run_0.mcap"
-    assert bag.BagReader(fixed).indexed and bag.bag_summary(fixed)["message_counts"][topics.TRANSITIONS.name] == n // 10
+    assert bag.BagReader(fixed).indexed and bag.bag_summary(fixed)["message_counts"][topics.TRANSITIONS.absolute] == n // 10
     assert bag.bag_files(src) == [path]  # the copy is not part of the bag folder

@@ -228,7 +228,7 @@ class LearnerNode(SmNode):
             {"step": step, "loss": self.last_loss, "lr": float(np.asarray(tr.lr()).reshape(-1)[0]),
              "buffer": len(self.buffer) if self.buffer is not None else 0, "received": received,
              "rejected": self.rejections.total,
-             "gaps": self.sequences.gaps[topics.TRANSITIONS.name], "steps_per_s": self._rate, "done": int(self.done)},
+             "gaps": self.sequences.gaps[self.resolve_topic_name(topics.TRANSITIONS.name)], "steps_per_s": self._rate, "done": int(self.done)},
             self.get_name(), stamp_ns=self.now_ns()))
         if probe is not None and probe.shape[1] != tr.motor_dim:
             self.rejections.reject(topics.PROBE_MOTOR.name, ContractError(

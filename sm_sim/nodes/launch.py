@@ -515,7 +515,8 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
     final = dict(obs.metrics[-1]) if obs.metrics else {}
     checkpoint_param = str(config["_params"]["learner"].get("checkpoint") or "")
     present = config["nodes"] + config.get("remote_nodes", [])
-    checks = launch_checks.run_checks(present, final, len(obs.metrics), bag_path, obs.diagnostics)
+    checks = launch_checks.run_checks(present, final, len(obs.metrics), bag_path, obs.diagnostics,
+                                      config.get("namespace", "/"))
     if status == "completed" and launch_checks.failed_checks(checks):
         status = "incomplete"  # it ran to the end, but a check failed: never reported as success
     summary = {
@@ -660,7 +661,8 @@ def main(argv: list[str] | None = None) -> int:
                 procs.append(start_node(name, config, run_dir, env))
         present = config["nodes"] + config["remote_nodes"]  # local and remote nodes of the graph
         need = readiness(present) if "explorer" in config["nodes"] else {}
-        publishers = launch_checks.publisher_readiness(present) if "explorer" in config["nodes"] else {}
+        publishers = (launch_checks.publisher_readiness(present, config["namespace"])
+                      if "explorer" in config["nodes"] else {})
         deadline = time.monotonic() + args.ready_timeout
         while need or publishers:
             rclpy.spin_once(observer, timeout_sec=0.1)

@@ -17,10 +17,14 @@ from sm_msgs_py.reliability import per_topic
 
 NODE_NAMES = {"recorder": "sm_recorder", "simulator": "sm_simulator", "learner": "sm_learner",
               "evaluator": "sm_evaluator", "explorer": "sm_explorer"}
-LAUNCHER_OBSERVED = {topics.ENCODING.name, topics.LEARNER_STATUS.name, topics.METRICS.name}
 # Topics that carry messages before the explorer starts (periodic status): a recorder may miss the
 # first few of each publisher; the bag's sm_recorder metadata says exactly how many.
-EARLY_TOPICS = {topics.DIAGNOSTICS.name, topics.SIMULATOR_STATUS.name}
+EARLY_TOPICS = (topics.DIAGNOSTICS, topics.SIMULATOR_STATUS)
+
+
+def _name(topic: topics.Topic, namespace: str) -> str:
+    """A contract topic as the nodes report it and the bag holds it: absolute, in the run's namespace."""
+    return topics.resolve(topic.name, namespace)
 
 
 # ---------------------------------------------------------------------- before anything starts
@@ -56,24 +60,24 @@ def explorer_readers(present: list[str]) -> int:
     return max(1, int("simulator" in present) + int("recorder" in present))
 
 
-def publisher_readiness(present: list[str]) -> dict[tuple[str, str], int]:
+def publisher_readiness(present: list[str], namespace: str = "/") -> dict[tuple[str, str], int]:
     """(node, topic) -> readers that node's publisher must have matched before exploring starts
     (as the node itself reports it: a reader seen on the graph is not yet matched by the writer)."""
     need: dict[tuple[str, str], int] = {}
 
-    def add(node: str, topic: str, *readers: str, launcher: bool = False) -> None:
+    def add(node: str, topic: topics.Topic, *readers: str, launcher: bool = False) -> None:
         if node not in present:
             return
         n = sum(1 for r in readers if r in present) + int(launcher)
         if n:
-            need[(NODE_NAMES[node], topic)] = n
+            need[(NODE_NAMES[node], _name(topic, namespace))] = n
 
-    add("simulator", topics.TRANSITIONS.name, "learner", "recorder")
+    add("simulator", topics.TRANSITIONS, "learner", "recorder")
     for t in (topics.JOINT_STATES, topics.SENSATION, topics.TRANSLATION):
-        add("simulator", t.name, "recorder")
-    add("learner", topics.ENCODING.name, "evaluator", "recorder", launcher=True)
-    add("learner", topics.LEARNER_STATUS.name, "evaluator", "recorder", launcher=True)
-    add("evaluator", topics.METRICS.name, "recorder", launcher=True)
+        add("simulator", t, "recorder")
+    add("learner", topics.ENCODING, "evaluator", "recorder", launcher=True)
+    add("learner", topics.LEARNER_STATUS, "evaluator", "recorder", launcher=True)
+    add("evaluator", topics.METRICS, "recorder", launcher=True)
     return need
 
 
@@ -145,13 +149,14 @@ def check_metrics(present: list[str], final: Mapping[str, Any], n_metrics: int) 
     return _check(True, f"Q_p {qp:.4g}, Q_h {qh:.4g} at step {final.get('step')}", evaluations=n_metrics)
 
 
-def check_transitions(present: list[str], diagnostics: Mapping[str, Mapping[str, float]]) -> dict[str, Any]:
+def check_transitions(present: list[str], diagnostics: Mapping[str, Mapping[str, float]],
+                      namespace: str = "/") -> dict[str, Any]:
     if not ("simulator" in present and "learner" in present):
         return _check(None, "no simulator and learner in this run")
     sim, learner = diagnostics.get("sm_simulator", {}), diagnostics.get("sm_learner", {})
     collected, published = int(sim.get("valid", -1)), int(sim.get("published", -1))
     received = int(learner.get("received", -1))
-    gaps = per_topic(learner, "gaps").get(topics.TRANSITIONS.name, 0)
+    gaps = per_topic(learner, "gaps").get(_name(topics.TRANSITIONS, namespace), 0)
     finals = [n for n, d in (("sm_simulator", sim), ("sm_learner", learner)) if d.get("final") != 1.0]
     facts = dict(collected=collected, published=published, received_by_learner=received, gaps=gaps)
     problems = []
@@ -178,7 +183,8 @@ def recorder_report(bag_path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     return summary, {k: json.loads(v) for k, v in meta.items()}
 
 
-def check_bag(present: list[str], bag_path: Path, diagnostics: Mapping[str, Mapping[str, float]]) -> dict[str, Any]:
+def check_bag(present: list[str], bag_path: Path, diagnostics: Mapping[str, Mapping[str, float]],
+              namespace: str = "/") -> dict[str, Any]:
     """Every message the graph's nodes published is in the bag, or the bag says it missed it
     before matching (status topics only); no gaps; the bag is indexed (closed cleanly)."""
     if "recorder" not in present:
@@ -190,6 +196,8 @@ def check_bag(present: list[str], bag_path: Path, diagnostics: Mapping[str, Mapp
     except Exception as exc:  # noqa: BLE001 - an unreadable bag is a failed check, not a crash
         return _check(False, f"bag unreadable: {exc}")
     problems = []
+    diag_topic = _name(topics.DIAGNOSTICS, namespace)
+    early = {_name(t, namespace) for t in EARLY_TOPICS}
     if not summary.get("indexed") or summary.get("damaged"):
         problems.append(f"bag not closed cleanly (indexed {summary.get('indexed')}, error {summary.get('error')!r}); "
                         f"run `sm-bag repair {bag_path}`")
@@ -204,7 +212,7 @@ def check_bag(present: list[str], bag_path: Path, diagnostics: Mapping[str, Mapp
         if node == "sm_recorder":
             continue  # its own /diagnostics are published while it records them
         for topic, n in per_topic(values, "published").items():
-            if topic == topics.DIAGNOSTICS.name:
+            if topic == diag_topic:
                 got = by_pub.get(f"{topic}|{node}", {})
                 short = n - int(got.get("received", 0))
                 missed = int(got.get("missed_before_first", 0))
@@ -220,7 +228,7 @@ def check_bag(present: list[str], bag_path: Path, diagnostics: Mapping[str, Mapp
         missed = int(per.get(topic, {}).get("missed_before_first", 0))
         if recorded >= n:
             continue
-        if topic in EARLY_TOPICS and recorded + missed >= n:
+        if topic in early and recorded + missed >= n:
             not_recorded[topic] = n - recorded
             continue
         problems.append(f"{topic}: {recorded} of {n} published messages recorded")
@@ -248,10 +256,10 @@ def gaps_by_node(diagnostics: Mapping[str, Mapping[str, float]]) -> dict[str, di
 
 
 def run_checks(present: list[str], obs_final: Mapping[str, Any], n_metrics: int, bag_path: Path,
-               diagnostics: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, Any]]:
+               diagnostics: Mapping[str, Mapping[str, float]], namespace: str = "/") -> dict[str, dict[str, Any]]:
     return {"metrics_present": check_metrics(present, obs_final, n_metrics),
-            "transitions_complete": check_transitions(present, diagnostics),
-            "bag_complete": check_bag(present, bag_path, diagnostics)}
+            "transitions_complete": check_transitions(present, diagnostics, namespace),
+            "bag_complete": check_bag(present, bag_path, diagnostics, namespace)}
 
 
 def failed_checks(checks: Mapping[str, Mapping[str, Any]]) -> list[str]:

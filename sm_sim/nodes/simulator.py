@@ -231,8 +231,7 @@ class SimulatorNode(SmNode):
         c = self.exploration.counters
         return {"messages": self.messages, "commands": self.commands, "attempted": c["attempted"], "valid": c["valid"],
                 "discarded": c["discarded"], "published": self.published,
-                "command_gaps": self.sequences.gaps[topics.MOTOR_COMMAND_BATCH.name]
-                + self.sequences.gaps[topics.MOTOR_COMMAND.name]}
+                "command_gaps": sum(self.sequences.gaps.values())}
 
     def _publish_status(self, period: float = 0.02) -> None:
         """Progress for the explorer's flow control (messages processed), at most every ``period`` s."""
