@@ -8,6 +8,12 @@ Starts the real nodes as processes in a private ROS domain and measures:
      JointState per command;
   2. the learner's training steps/s while it is receiving, beside the same Trainer offline
      in this process on the same amount of data (one torch thread each).
+  3. ``--soak``: the whole graph (recorder, simulator, learner, evaluator, explorer) for
+     ``--soak-transitions`` (default 2,000,000) transitions, sampling every node's resident
+     memory (/proc/PID/status VmRSS) and the throughput every ``--sample-period`` s; reports
+     each node's RSS growth after the warm-up (the first 20 % of the transitions; the learner's
+     replay buffer is sized to fill during it), messages lost (simulator published vs learner
+     received vs bag, and sequence gaps) and throughput over time (first vs last fifth).
 Prints figures and the machine; asserts nothing about speed.
 """
 from __future__ import annotations
@@ -127,6 +133,97 @@ def offline_steps_per_s(world: str, n: int, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def rss_kib(pid: int) -> int:
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+def soak(world: str, transitions: int, period: float, log_path: str, bag_path: str) -> dict:
+    """Run the graph for ``transitions`` transitions; sample RSS and throughput; count losses."""
+    from sm_msgs_py.bag import BagReader
+    from sm_msgs_py.reliability import per_topic
+
+    node = rclpy.create_node("bench_graph_soak")
+    diag: dict[str, dict] = {}
+
+    def on_diag(msg):
+        for st in msg.status:
+            diag[st.name] = {kv.key: float(kv.value) for kv in st.values}
+
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, on_diag, topics.DIAGNOSTICS.qos)
+    log = open(log_path, "ab")
+    procs = {
+        "recorder": start("sm_learner.nodes.recorder", log, output=bag_path),
+        "simulator": start("sm_sim.nodes.simulator", log, world=world, exploration="MMT", seed=0),
+        "learner": start("sm_learner.nodes.learner", log, steps=10**9, warmup=1000, eval_every=500,
+                         buffer_capacity=min(100_000, max(2000, transitions // 10))),
+        "evaluator": start("sm_learner.nodes.evaluator", log, log_every=20),
+    }
+    samples = []
+    try:
+        deadline = time.monotonic() + 180
+        ready = lambda: (diag.get("sm_simulator", {}).get("matched.sm.transitions", 0) >= 2  # noqa: E731
+                         and diag.get("sm_simulator", {}).get("matched.sm.sensation", 0) >= 1
+                         and diag.get("sm_learner", {}).get("matched.sm.encoding", 0) >= 2)
+        while not ready() and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        procs["explorer"] = start("sm_sim.nodes.explorer", log, seed=1, transitions=transitions, subscribers=2)
+        t0 = time.monotonic()
+        next_sample = t0
+        while time.monotonic() - t0 < 6 * 3600:
+            rclpy.spin_once(node, timeout_sec=0.1)
+            now = time.monotonic()
+            if now >= next_sample:
+                valid = int(diag.get("sm_simulator", {}).get("valid", 0))
+                samples.append({"t": now - t0, "valid": valid, **{n: rss_kib(p.pid) for n, p in procs.items()}})
+                s = samples[-1]
+                print(f"  {s['t']:7.0f} s  {valid:>9d} transitions  RSS MiB: " + "  ".join(
+                    f"{n} {s[n] / 1024:.0f}" for n in procs), flush=True)
+                next_sample = now + period
+            if procs["explorer"].poll() is not None:
+                break
+        end = time.monotonic() + 5
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    finally:
+        reap(list(procs.values()))
+        end = time.monotonic() + 3
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        node.destroy_node()
+        log.close()
+    sim, learner = diag.get("sm_simulator", {}), diag.get("sm_learner", {})
+    try:
+        reader = BagReader(bag_path)
+        in_bag = reader.summary()["message_counts"].get(topics.TRANSITIONS.absolute, -1)
+    except Exception:  # noqa: BLE001
+        in_bag = -1
+    warm = next((s for s in samples if s["valid"] >= 0.2 * transitions), samples[0] if samples else None)
+    last = samples[-1] if samples else None
+    growth = {n: (last[n] - warm[n]) / warm[n] if warm and warm[n] else float("nan") for n in procs}
+    fifth = max(1, len(samples) // 5)
+
+    def rate(part):
+        if len(part) < 2:
+            return float("nan")
+        return (part[-1]["valid"] - part[0]["valid"]) / max(part[-1]["t"] - part[0]["t"], 1e-9)
+    return {"samples": samples, "growth": growth, "warm_rss": {n: warm[n] for n in procs} if warm else {},
+            "last_rss": {n: last[n] for n in procs} if last else {},
+            "collected": int(sim.get("valid", -1)), "published": int(sim.get("published", -1)),
+            "received_by_learner": int(learner.get("received", -1)),
+            "transitions_messages_published": int(sim.get("published.sm.transitions", -1)),
+            "transitions_messages_in_bag": in_bag,
+            "learner_gaps": sum(per_topic(learner, "gaps").values()),
+            "rate_first_fifth": rate(samples[:fifth + 1]), "rate_last_fifth": rate(samples[-fifth - 1:]),
+            "rate_overall": rate(samples), "seconds": last["t"] if last else float("nan")}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--world", default="discrete", choices=("discrete", "arm", "arm_rgb"))
@@ -134,11 +231,32 @@ def main() -> None:
     ap.add_argument("--baseline-transitions", type=int, default=6000, help="for the one-JointState-per-command case")
     ap.add_argument("--log", default="/tmp/bench_graph.log")
     ap.add_argument("--quick", action="store_true", help="tiny sizes, for the test suite")
+    ap.add_argument("--soak", action="store_true", help="long run of the whole graph: RSS, losses, throughput")
+    ap.add_argument("--soak-transitions", type=int, default=2_000_000)
+    ap.add_argument("--sample-period", type=float, default=10.0, help="seconds between two RSS samples (soak)")
+    ap.add_argument("--soak-bag", default="/tmp/bench_graph_soak.mcap")
     args = ap.parse_args()
     if args.quick:
         args.transitions, args.baseline_transitions = 3000, 400
+        args.soak_transitions, args.sample_period = min(args.soak_transitions, 20000), 1.0
     print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}; "
           f"world {args.world}; ROS domain {DOMAIN}")
+    if args.soak:
+        rclpy.init()
+        try:
+            r = soak(args.world, args.soak_transitions, args.sample_period, args.log, args.soak_bag)
+        finally:
+            rclpy.try_shutdown()
+        lost = r["published"] - r["received_by_learner"]
+        print(f"soak: {r['collected']} transitions in {r['seconds']:.0f} s ({r['rate_overall']:.0f}/s overall); "
+              f"throughput first fifth {r['rate_first_fifth']:.0f}/s, last fifth {r['rate_last_fifth']:.0f}/s")
+        print(f"soak: simulator published {r['published']}, learner received {r['received_by_learner']} "
+              f"(lost {lost}, sequence gaps {r['learner_gaps']}); /sm/transitions messages published "
+              f"{r['transitions_messages_published']}, in the bag {r['transitions_messages_in_bag']}")
+        for n in r["growth"]:
+            print(f"soak: RSS {n:9s} after warm-up {r['warm_rss'].get(n, 0) / 1024:7.1f} MiB -> end "
+                  f"{r['last_rss'].get(n, 0) / 1024:7.1f} MiB  growth {100 * r['growth'][n]:+.1f} %")
+        return
     rclpy.init()
     try:
         batched = run_case(args.world, args.transitions, 100, args.log)

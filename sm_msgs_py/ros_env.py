@@ -76,6 +76,13 @@ def configure(env: dict[str, str] | None = None, domain_id: int | None = None) -
     if rng == "LOCALHOST":
         env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(PROFILE_FILE))
         env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", str(PROFILE_FILE))
+    else:
+        # Opened up (SUBNET): our loopback-only profile, inherited from a LOCALHOST parent (a test
+        # run, a launcher), must not follow, or every socket would stay on 127.0.0.1. A user's own
+        # profile stays.
+        for var in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+            if env.get(var) == str(PROFILE_FILE):
+                del env[var]
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     env["LD_LIBRARY_PATH"] = ros_library_path(env)

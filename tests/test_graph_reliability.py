@@ -8,12 +8,13 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sm_msgs_py import topics
 from sm_msgs_py.bag import bag_summary
 from proc_util import reap
-from test_graph import launch
+from test_graph import launch, ros_node  # noqa: F401 - the fixture
 
 pytestmark = pytest.mark.integration
 
@@ -35,7 +36,7 @@ def test_the_bag_holds_every_message_every_node_published(tmp_path):
         ("metrics_present", "transitions_complete", "bag_complete"), "ok"), summary["checks"]
     assert text.rstrip().endswith("bag_complete ok"), text[-500:]
     counters = summary["node_counters"]
-    counts = bag_summary(run_dir / "run.mcap")["message_counts"]
+    counts = bag_summary(run_dir)["message_counts"]
     # every topic, from its first message on: the bag against the publishing node's own count
     published = {}
     for node, values in counters.items():
@@ -79,3 +80,87 @@ def test_refused_settings_and_a_stall_are_named(tmp_path):
     assert "stalled: no progress for 4 s: sm_learner waits for transitions (warm-up 0/2000)" in text
     assert summary["status"] == "stalled" and summary["failed_nodes"] == ["sm_learner"]
     assert summary["exit_codes"] == {"simulator": 0, "learner": 0}
+
+
+def test_faults_leave_every_node_running_and_the_run_honest(tmp_path, ros_node):
+    """A foreign publisher (conflicting world, probe grid and positions, NaN/inf status counters, a
+    degenerate encoding, random CDR bytes on every subscribed topic), a simulator restart and a
+    SIGKILLed recorder: every node keeps serving, the good state stays, the bag reads and repairs."""
+    import signal as _signal
+    import warnings
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosbags.rosbag2 import Reader as RosbagsReader
+
+    from sm_msgs_py import codecs
+    from sm_msgs_py.bag import BagDamagedWarning, BagReader, repair
+    from proc_util import start
+    from test_graph import node_cmd, spin_until
+
+    diags: dict[str, dict] = {}
+    metrics: list[dict] = []
+
+    def on_diag(msg):
+        for s in msg.status:
+            diags[s.name] = {kv.key: float(kv.value) for kv in s.values}
+
+    ros_node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, on_diag, topics.DIAGNOSTICS.qos)
+    ros_node.create_subscription(DiagnosticArray, topics.METRICS.name,
+                                 lambda m: metrics.append(codecs.decode_metrics(m)), topics.METRICS.qos)
+    bag_path = tmp_path / "faults.mcap"
+    sim_args = node_cmd("sm_sim.nodes.simulator", world="discrete", exploration="MMT", seed=0)
+    procs = {
+        "recorder": start(node_cmd("sm_learner.nodes.recorder", output=str(bag_path), flush_period=0.5),
+                          tmp_path / "recorder.log"),
+        "simulator": start(sim_args, tmp_path / "sim.log"),
+        "learner": start(node_cmd("sm_learner.nodes.learner", warmup=300, steps=10**9, eval_every=50),
+                         tmp_path / "learner.log"),
+        "evaluator": start(node_cmd("sm_learner.nodes.evaluator"), tmp_path / "evaluator.log"),
+        "explorer": start(node_cmd("sm_sim.nodes.explorer", rate=3000.0, ack_timeout=2.0), tmp_path / "explorer.log"),
+    }
+    extra = []
+
+    def logs() -> str:
+        return "\n".join(f"--- {p.name}\n{p.read_text(errors='replace')[-1500:]}" for p in tmp_path.glob("*.log"))
+    try:
+        assert spin_until(ros_node, lambda: len(metrics) >= 2, 240), (diags, logs())
+        extra.append(start(["tests/procs/fault_pub.py", "20"], tmp_path / "faults.log"))
+        ok = spin_until(ros_node, lambda: diags.get("sm_learner", {}).get("conflicts", 0) >= 2
+                        and diags.get("sm_evaluator", {}).get("conflicts", 0) >= 1
+                        and diags.get("sm_evaluator", {}).get("degenerate", 0) >= 1
+                        and diags.get("sm_explorer", {}).get("rejected", 0) >= 2
+                        and diags.get("sm_explorer", {}).get("conflicts", 0) >= 1, 120)
+        assert ok, (diags, logs())
+        # the good state stayed: encodings of the simulator's probe grid are still evaluated
+        n = len(metrics)
+        assert spin_until(ros_node, lambda: len(metrics) >= n + 2 and all(
+            np.isfinite(m["Q_p"]) and np.isfinite(m["Q_h"]) for m in metrics[-2:]), 120), (metrics[-3:], logs())
+        assert "conflicts with the one accepted first" in (tmp_path / "learner.log").read_text()
+        assert "foreign_node (gid" in (tmp_path / "learner.log").read_text()
+        # a restarted simulator: the explorer's flow control rebases and exploring goes on
+        procs["simulator"].send_signal(_signal.SIGKILL)
+        procs["simulator"].wait(timeout=30)
+        procs["simulator"] = start(sim_args, tmp_path / "sim2.log")
+        sent = diags["sm_explorer"]["sent_commands"]
+        assert spin_until(ros_node, lambda: diags.get("sm_explorer", {}).get("simulator_restarts", 0) >= 1
+                          and diags["sm_explorer"]["sent_commands"] > sent + 1000, 180), (diags.get("sm_explorer"), logs())
+        for name, p in procs.items():
+            assert p.poll() is None, (name, logs())
+        for name in ("sm_learner", "sm_evaluator", "sm_explorer", "sm_simulator"):
+            assert diags[name].get("unexpected", 0) == 0, (name, diags[name], logs())
+        # the recorder dies without warning: the bag reads to its last flushed chunk, and repairs
+        written = diags["sm_recorder"]["messages_written"]
+        time.sleep(1.0)
+        procs["recorder"].send_signal(_signal.SIGKILL)
+        procs["recorder"].wait(timeout=30)
+    finally:
+        reap(list(procs.values()) + extra)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagDamagedWarning)
+        reader = BagReader(bag_path)
+        got = sum(1 for _ in reader.messages(decode=False))
+    assert not reader.indexed and got >= written, (got, written)
+    report = repair(bag_path)
+    with RosbagsReader(report["output"]) as rb:
+        assert rb.message_count == got
+        assert {c.topic for c in rb.connections} >= {topics.TRANSITIONS.absolute, topics.PROBE_MOTOR.absolute}

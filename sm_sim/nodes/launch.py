@@ -516,7 +516,7 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
     checkpoint_param = str(config["_params"]["learner"].get("checkpoint") or "")
     present = config["nodes"] + config.get("remote_nodes", [])
     checks = launch_checks.run_checks(present, final, len(obs.metrics), bag_path, obs.diagnostics,
-                                      config.get("namespace", "/"))
+                                      config.get("namespace", "/"), tuple(config.get("remote_nodes", [])))
     if status == "completed" and launch_checks.failed_checks(checks):
         status = "incomplete"  # it ran to the end, but a check failed: never reported as success
     summary = {
@@ -596,6 +596,19 @@ def graph_unready(observer, obs: Observed, need: dict[str, int], publishers: dic
     missing: dict[str, Any] = {t: n for t, n in need.items() if observer.count_subscribers(t) < n}
     missing.update(launch_checks.unmatched(publishers, obs.diagnostics))
     return missing
+
+
+def await_remote_learner(config: dict[str, Any], obs: Observed, idle, timeout: float = 10.0) -> None:
+    """A learner on another machine is not stopped from here: give its counters a moment to show
+    the simulator's last batches (flushed while this side stopped) before the checks compare them."""
+    if "learner" not in config.get("remote_nodes", []) or "simulator" not in config["nodes"]:
+        return
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        published = obs.diagnostics.get("sm_simulator", {}).get("published", 0)
+        if obs.diagnostics.get("sm_learner", {}).get("received", -1) >= published:
+            return
+        idle()
 
 
 def install_interrupt_handlers() -> None:
@@ -741,6 +754,7 @@ def main(argv: list[str] | None = None) -> int:
         stop_all(procs, idle=idle)
         for _ in range(10):  # counters still queued
             idle()
+        await_remote_learner(config, obs, idle)
         for p in procs:
             rc = p.popen.returncode
             if rc not in (0, None) and p.name not in failed:  # every node exits 0 on SIGINT

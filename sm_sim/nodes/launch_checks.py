@@ -150,14 +150,16 @@ def check_metrics(present: list[str], final: Mapping[str, Any], n_metrics: int) 
 
 
 def check_transitions(present: list[str], diagnostics: Mapping[str, Mapping[str, float]],
-                      namespace: str = "/") -> dict[str, Any]:
+                      namespace: str = "/", remote: tuple[str, ...] = ()) -> dict[str, Any]:
     if not ("simulator" in present and "learner" in present):
         return _check(None, "no simulator and learner in this run")
     sim, learner = diagnostics.get("sm_simulator", {}), diagnostics.get("sm_learner", {})
     collected, published = int(sim.get("valid", -1)), int(sim.get("published", -1))
     received = int(learner.get("received", -1))
     gaps = per_topic(learner, "gaps").get(_name(topics.TRANSITIONS, namespace), 0)
-    finals = [n for n, d in (("sm_simulator", sim), ("sm_learner", learner)) if d.get("final") != 1.0]
+    # a node on another machine keeps running after this side stops: its last counters count
+    finals = [n for k, n, d in (("simulator", "sm_simulator", sim), ("learner", "sm_learner", learner))
+              if d.get("final") != 1.0 and k not in remote]
     facts = dict(collected=collected, published=published, received_by_learner=received, gaps=gaps)
     problems = []
     if published != collected:
@@ -256,9 +258,10 @@ def gaps_by_node(diagnostics: Mapping[str, Mapping[str, float]]) -> dict[str, di
 
 
 def run_checks(present: list[str], obs_final: Mapping[str, Any], n_metrics: int, bag_path: Path,
-               diagnostics: Mapping[str, Mapping[str, float]], namespace: str = "/") -> dict[str, dict[str, Any]]:
+               diagnostics: Mapping[str, Mapping[str, float]], namespace: str = "/",
+               remote: tuple[str, ...] = ()) -> dict[str, dict[str, Any]]:
     return {"metrics_present": check_metrics(present, obs_final, n_metrics),
-            "transitions_complete": check_transitions(present, diagnostics, namespace),
+            "transitions_complete": check_transitions(present, diagnostics, namespace, remote),
             "bag_complete": check_bag(present, bag_path, diagnostics, namespace)}
 
 

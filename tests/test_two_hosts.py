@@ -1,0 +1,115 @@
+"""Two "hosts" in network namespaces this test creates: the learner on one, the rest of the graph
+on the other, discovery SUBNET over a veth pair with addresses the test assigns. The link goes down
+for a few seconds mid-run; reliable QoS must deliver every transition afterwards (or the loss must
+be detected and reported). Skipped, with the reason, where namespaces cannot be created.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sm_msgs_py import ros_env
+from proc_util import REPO, reap, wait_for
+
+pytestmark = pytest.mark.integration
+
+SUBNET = "10.213.{k}.{host}"  # private addresses, only ever inside the test's own namespaces
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, capture_output=True, text=True, timeout=20)
+
+
+@pytest.fixture
+def two_hosts():
+    """(namespace A, namespace B, device in A): a veth pair, 10.213.k.1/24 and .2/24, link up."""
+    if shutil.which("ip") is None:
+        pytest.skip("network namespaces: the `ip` tool is not installed")
+    k = os.getpid() % 250 + 1
+    a, b = f"sm_i10a_{os.getpid()}", f"sm_i10b_{os.getpid()}"
+    va, vb = f"smva{os.getpid() % 100000}", f"smvb{os.getpid() % 100000}"
+    created = []
+    try:
+        for ns in (a, b):
+            _ip("netns", "add", ns)
+            created.append(ns)
+        _ip("link", "add", va, "type", "veth", "peer", "name", vb)
+        _ip("link", "set", va, "netns", a)
+        _ip("link", "set", vb, "netns", b)
+        for ns, dev, host in ((a, va, 1), (b, vb, 2)):
+            _ip("-n", ns, "addr", "add", SUBNET.format(k=k, host=host) + "/24", "dev", dev)
+            _ip("-n", ns, "link", "set", "lo", "up")
+            _ip("-n", ns, "link", "set", dev, "up")
+            _ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", dev)  # DDS discovery multicast
+    except (subprocess.CalledProcessError, OSError) as exc:
+        for ns in created:
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+        reason = getattr(exc, "stderr", "") or str(exc)
+        print(f"skipping: cannot create network namespaces here: {reason.strip()}")
+        pytest.skip(f"cannot create network namespaces here: {reason.strip()}")
+    try:
+        yield a, b, va
+    finally:
+        for ns in created:  # deleting a namespace deletes its end of the veth pair, and so the pair
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+
+
+def _start_in(ns: str, args: list[str], log: Path) -> subprocess.Popen:
+    env = ros_env.child_env(int(os.environ["ROS_DOMAIN_ID"]), {
+        "SM_DISCOVERY": "SUBNET",
+        # the two namespaces share /dev/shm: UDP only, so the traffic really crosses the veth link
+        "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"})
+    env.pop("SM_PARENT_PID", None)
+    ros_env.configure(env)
+    return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, *args], cwd=REPO, env=env,
+                            stdout=open(log, "wb"), stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def test_link_down_mid_run_loses_no_transition(tmp_path, two_hosts):
+    a, b, dev_a = two_hosts
+    domain = os.environ["ROS_DOMAIN_ID"]
+    learner = _start_in(a, ["-m", "sm_learner.nodes.learner", "--ros-args", "-p", "steps:=1000000000",
+                            "-p", "warmup:=500", "-p", "eval_every:=200"], tmp_path / "learner.log")
+    run_dir, log = tmp_path / "robot", tmp_path / "robot.log"
+    robot = _start_in(b, ["-m", "sm_sim.nodes.launch", "--run-dir", str(run_dir), "--status-period", "0.5",
+                          "--domain-id", domain, "--discovery", "SUBNET", "--nodes", "recorder,simulator,explorer",
+                          "--wait-for", "learner", "--transitions", "10000", "-p", "explorer.rate=4000"], log)
+    procs = [robot, learner]
+    try:
+        # exploring has started across the link: then cut it for 3 s
+        assert wait_for(lambda: any(f"transitions {n}" in log.read_text(errors="replace") for n in
+                                    ("1", "2", "3", "4", "5", "6", "7", "8", "9")), 240, 0.2), log.read_text()
+        _ip("-n", a, "link", "set", dev_a, "down")
+        time.sleep(3.0)
+        _ip("-n", a, "link", "set", dev_a, "up")
+        pids = json.loads((run_dir / "pids.json").read_text())
+
+        def explorer_done() -> bool:
+            try:
+                os.kill(pids["explorer"], 0)
+            except ProcessLookupError:
+                return True
+            return False
+        assert wait_for(explorer_done, 180, 0.5), log.read_text()[-3000:]
+        time.sleep(3.0)  # the link is back: let retransmissions arrive
+        robot.send_signal(signal.SIGINT)
+        rc = robot.wait(timeout=120)
+    finally:
+        reap(procs)
+    text = log.read_text(errors="replace")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    check = summary["checks"]["transitions_complete"]
+    print(f"link down 3 s mid-run: {check}")
+    assert rc == 130, text[-3000:]
+    assert check["collected"] == 10000
+    # reliable QoS recovers: every transition reached the learner on the other host, in sequence
+    assert check["status"] == "ok", (check, text[-2000:], (tmp_path / "learner.log").read_text()[-2000:])
+    assert check["received_by_learner"] == 10000 and check["gaps"] == 0
