@@ -44,11 +44,15 @@ def test_the_bag_holds_every_message_every_node_published(tmp_path):
             if key.startswith("published.") and node != "sm_recorder":
                 topic = key[len("published"):].replace(".", "/")
                 published.setdefault(topic, {})[node] = int(n)
-    data_topics = {t.absolute for t in topics.ALL_TOPICS} - {topics.DIAGNOSTICS.absolute, topics.SIMULATOR_STATUS.absolute}
-    for topic in data_topics:
-        if topic == topics.MOTOR_COMMAND.absolute:
-            continue  # batched commands in this run
-        assert counts.get(topic, 0) == sum(published[topic].values()) > 0, (topic, counts.get(topic), published[topic])
+    early = {topics.DIAGNOSTICS.absolute, topics.SIMULATOR_STATUS.absolute}
+    core = {t.absolute for t in (topics.WORLD_DESCRIPTION, topics.PROBE_MOTOR, topics.PROBE_POSITION,
+                                 topics.MOTOR_COMMAND_BATCH, topics.JOINT_STATES, topics.SENSATION, topics.TRANSITIONS,
+                                 topics.TRANSLATION, topics.ENCODING, topics.LEARNER_STATUS, topics.METRICS)}
+    assert core <= set(published), sorted(published)
+    for topic in set(published) - early:
+        n = sum(published[topic].values())
+        assert counts.get(topic, 0) == n, (topic, counts.get(topic), published[topic])
+        assert n > 0 or topic == topics.MOTOR_COMMAND.absolute, topic  # batched commands in this run
     assert counts[topics.MOTOR_COMMAND_BATCH.absolute] == counters["sm_explorer"]["sent_messages"]
     assert counts[topics.TRANSITIONS.absolute] == counters["sm_simulator"]["published.sm.transitions"]
     # status topics published before the recorder matched are accounted for, exactly

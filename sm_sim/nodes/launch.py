@@ -694,7 +694,7 @@ def main(argv: list[str] | None = None) -> int:
         next_status = 0.0
         done_since: float | None = None
         stall = launch_checks.StallWatch(args.stall_timeout, time.monotonic(),
-                                         tuple(launch_checks.NODE_NAMES[n] for n in config["nodes"]))
+                                         tuple(launch_checks.NODE_NAMES[n] for n in config["nodes"] if n in launch_checks.NODE_NAMES))
         while True:
             rclpy.spin_once(observer, timeout_sec=0.1)
             now = time.monotonic()
