@@ -20,6 +20,12 @@ NODE_NAMES = {"recorder": "sm_recorder", "simulator": "sm_simulator", "learner":
 # Topics that carry messages before the explorer starts (periodic status): a recorder may miss the
 # first few of each publisher; the bag's sm_recorder metadata says exactly how many.
 EARLY_TOPICS = (topics.DIAGNOSTICS, topics.SIMULATOR_STATUS)
+# The graph's data: recorded from the first message on (the explorer starts after every match), and
+# without gaps. Other recorded topics (status, a robot's raw streams) may miss messages published
+# before the recorder matched them, as long as the recorder's sequence numbers account for each.
+STRICT_TOPICS = (topics.WORLD_DESCRIPTION, topics.PROBE_MOTOR, topics.PROBE_POSITION, topics.MOTOR_COMMAND,
+                 topics.MOTOR_COMMAND_BATCH, topics.JOINT_STATES, topics.SENSATION, topics.TRANSITIONS,
+                 topics.TRANSLATION, topics.ENCODING, topics.LEARNER_STATUS, topics.METRICS)
 
 
 def _name(topic: topics.Topic, namespace: str) -> str:
@@ -199,13 +205,15 @@ def check_bag(present: list[str], bag_path: Path, diagnostics: Mapping[str, Mapp
         return _check(False, f"bag unreadable: {exc}")
     problems = []
     diag_topic = _name(topics.DIAGNOSTICS, namespace)
-    early = {_name(t, namespace) for t in EARLY_TOPICS}
+    strict = {_name(t, namespace) for t in STRICT_TOPICS}
     if not summary.get("indexed") or summary.get("damaged"):
         problems.append(f"bag not closed cleanly (indexed {summary.get('indexed')}, error {summary.get('error')!r}); "
                         f"run `sm-bag repair {bag_path}`")
     if not report:
         problems.append("the bag has no sm_recorder completeness record (recorder killed?)")
     counts = summary.get("message_counts", {})
+    # what the recorder was asked to record (and subscribed, or still waited for)
+    wanted = set(report.get("recorded", {})) | set(report.get("pending_topics", [])) if report else set(counts)
     per = report.get("per_topic", {})
     by_pub = report.get("by_publisher", {})
     published: dict[str, int] = {}
@@ -225,20 +233,25 @@ def check_bag(present: list[str], bag_path: Path, diagnostics: Mapping[str, Mapp
                     not_recorded[f"{topic}|{node}"] = missed
                 continue
             published[topic] = published.get(topic, 0) + n
+    not_asked = sorted(t for t in published if t not in wanted)
     for topic, n in sorted(published.items()):
+        if topic not in wanted:
+            continue  # not asked for (recorder.topics)
         recorded = int(counts.get(topic, 0))
         missed = int(per.get(topic, {}).get("missed_before_first", 0))
         if recorded >= n:
             continue
-        if topic in early and recorded + missed >= n:
+        if topic not in strict and recorded + missed >= n:
             not_recorded[topic] = n - recorded
             continue
         problems.append(f"{topic}: {recorded} of {n} published messages recorded")
     gaps = {t: v["gaps"] for t, v in per.items() if v.get("gaps")}
-    if gaps:
-        problems.append(f"sequence gaps in the recording: {gaps}")
-    facts = dict(published=published, recorded={t: int(counts.get(t, 0)) for t in published},
-                 not_recorded_before_match=not_recorded, gaps=gaps)
+    strict_gaps = {t: n for t, n in gaps.items() if t in strict}
+    if strict_gaps:
+        problems.append(f"sequence gaps in the recording: {strict_gaps}")
+    facts = dict(published={t: n for t, n in published.items() if t in wanted},
+                 recorded={t: int(counts.get(t, 0)) for t in published if t in wanted},
+                 not_recorded_before_match=not_recorded, gaps=gaps, not_asked=not_asked)
     if problems:
         return _check(False, "; ".join(problems), **facts)
     detail = f"{sum(published.values())} published messages on {len(published)} topics all recorded"
