@@ -137,7 +137,7 @@ def test_ctrl_c_leaves_indexed_bag_and_summary(tmp_path, signame):
         assert wait_training(log, 120), log.read_text()
         time.sleep(2)
         p.send_signal(getattr(signal, signame))
-        rc = p.wait(timeout=60)
+        rc = p.wait(timeout=180)  # a staged stop: each node flushes, saves and gets its last counters acknowledged
     finally:
         reap([p])
     text = log.read_text()

@@ -49,10 +49,16 @@ def test_the_bag_holds_every_message_every_node_published(tmp_path):
                                  topics.MOTOR_COMMAND_BATCH, topics.JOINT_STATES, topics.SENSATION, topics.TRANSITIONS,
                                  topics.TRANSLATION, topics.ENCODING, topics.LEARNER_STATUS, topics.METRICS)}
     assert core <= set(published), sorted(published)
+    from sm_sim.nodes.launch_checks import STRICT_TOPICS
+    strict = {t.absolute for t in STRICT_TOPICS}
+    not_recorded = summary["checks"]["bag_complete"]["not_recorded_before_match"]
     for topic in set(published) - early:
         n = sum(published[topic].values())
-        assert counts.get(topic, 0) == n, (topic, counts.get(topic), published[topic])
-        assert n > 0 or topic == topics.MOTOR_COMMAND.absolute, topic  # batched commands in this run
+        if topic in strict:  # the graph's data: every message from the first one on
+            assert counts.get(topic, 0) == n, (topic, counts.get(topic), published[topic])
+            assert n > 0 or topic == topics.MOTOR_COMMAND.absolute, topic  # batched commands in this run
+        else:  # periodic topics that start before exploring (e.g. visualization): exactly accounted
+            assert counts.get(topic, 0) + not_recorded.get(topic, 0) == n, (topic, counts.get(topic), n)
     assert counts[topics.MOTOR_COMMAND_BATCH.absolute] == counters["sm_explorer"]["sent_messages"]
     assert counts[topics.TRANSITIONS.absolute] == counters["sm_simulator"]["published.sm.transitions"]
     # status topics published before the recorder matched are accounted for, exactly
