@@ -732,6 +732,8 @@ def main(argv: list[str] | None = None) -> int:
                         break
             elif all(p.popen.poll() is not None for p in procs):
                 break
+            elif config.get("robot") and explorer is not None and explorer.popen.poll() == 0:
+                break  # a robot run without a learner (a dry run, a recording): done when the explorer is
             if args.timeout and now - t0 > args.timeout:
                 status = "timeout"
                 break
