@@ -128,3 +128,49 @@ def test_latest_status_and_encoding_reach_a_late_joiner_and_volatile_subscribers
         node.destroy_node()
         rclpy.try_shutdown()
         reap(procs)
+
+
+def test_a_node_binds_itself_to_its_launcher_without_preexec_fn(tmp_path):
+    """The launcher starts nodes without preexec_fn; each node binds itself (PR_SET_PDEATHSIG)
+    before rclpy.init, so a launcher killed with SIGKILL still takes its nodes with it."""
+    import signal
+    child_pid_file = tmp_path / "child.pid"
+    parent_code = (
+        "import os, subprocess, sys, time\n"
+        "from sm_msgs_py import ros_env\n"
+        "env = ros_env.child_env(int(os.environ['ROS_DOMAIN_ID']), {ros_env.PARENT_PID_VAR: str(os.getpid())})\n"
+        "p = subprocess.Popen([sys.executable, '-m', 'sm_sim.nodes.simulator'], env=env, start_new_session=True,\n"
+        f"                     stdout=open({str(tmp_path / 'sim.log')!r}, 'wb'), stderr=subprocess.STDOUT)\n"
+        f"open({str(child_pid_file)!r}, 'w').write(str(p.pid))\n"
+        "time.sleep(600)\n")
+    parent = subprocess.Popen([sys.executable, "-c", parent_code], cwd=REPO, env=ros_env.child_env(
+        int(os.environ["ROS_DOMAIN_ID"])), start_new_session=True)
+    child = None
+    try:
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "sim.log").exists() or "world=" not in (tmp_path / "sim.log").read_text():
+            assert time.monotonic() < deadline and parent.poll() is None, "simulator did not start"
+            time.sleep(0.2)
+        child = int(child_pid_file.read_text())
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 20
+        while True:  # the simulator is the dead launcher's child, reaped by init once it exits
+            try:
+                os.kill(child, 0)
+            except ProcessLookupError:
+                break
+            assert time.monotonic() < deadline, "the node outlived its launcher"
+            time.sleep(0.2)
+    finally:
+        reap([parent])
+        if child is not None:
+            try:
+                os.kill(child, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    # and a node whose launcher is already gone does not start at all
+    gone = subprocess.run([sys.executable, "-c", "from sm_msgs_py import ros_env; ros_env.bind_to_parent()"],
+                          cwd=REPO, env={**ros_env.child_env(None), ros_env.PARENT_PID_VAR: "1"},
+                          capture_output=True, text=True, timeout=60)
+    assert gone.returncode == 1 and "launcher (pid 1) is gone" in gone.stderr
