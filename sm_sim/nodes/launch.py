@@ -591,6 +591,30 @@ def prepare_reliability(config: dict[str, Any]) -> None:
     config["_params"]["explorer"].setdefault("subscribers", launch_checks.explorer_readers(present))
 
 
+def remapped_topics(config: dict[str, Any]) -> set[str]:
+    """Absolute names some node's ``-r FROM:=TO`` moves away: where that data goes is the user's
+    choice, so the launcher cannot count its readers."""
+    from sm_msgs_py import topics
+    out: set[str] = set()
+    for rules in config.get("remaps", {}).values():
+        for rule in rules:
+            src = rule.split(":=", 1)[0]
+            if not src.startswith("__"):
+                out.add(topics.resolve(src, config.get("namespace", "/")))
+    return out
+
+
+def drop_remapped(need: dict[str, int], publishers: dict, config: dict[str, Any]) -> tuple[dict, dict]:
+    """The readiness conditions without those on remapped topics (see :func:`remapped_topics`)."""
+    from sm_msgs_py import topics
+    gone = remapped_topics(config)
+    if not gone:
+        return need, publishers
+    ns = config.get("namespace", "/")
+    return ({t: n for t, n in need.items() if topics.resolve(t, ns) not in gone},
+            {k: n for k, n in publishers.items() if k[1] not in gone})
+
+
 def graph_unready(observer, obs: Observed, need: dict[str, int], publishers: dict) -> dict[str, Any]:
     """Subscriptions not yet seen on the graph, and publishers (as the nodes report) not yet matched."""
     missing: dict[str, Any] = {t: n for t, n in need.items() if observer.count_subscribers(t) < n}
@@ -676,6 +700,7 @@ def main(argv: list[str] | None = None) -> int:
         need = readiness(present) if "explorer" in config["nodes"] else {}
         publishers = (launch_checks.publisher_readiness(present, config["namespace"])
                       if "explorer" in config["nodes"] else {})
+        need, publishers = drop_remapped(need, publishers, config)
         deadline = time.monotonic() + args.ready_timeout
         while need or publishers:
             rclpy.spin_once(observer, timeout_sec=0.1)
