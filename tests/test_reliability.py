@@ -201,3 +201,18 @@ def test_sm_bag_cli_repairs_a_folder_and_replay_reads_the_damaged_file(tmp_path)
     fixed = src / "repaired" / "run_0.mcap"
     assert bag.BagReader(fixed).indexed and bag.bag_summary(fixed)["message_counts"][topics.TRANSITIONS.absolute] == n // 10
     assert bag.bag_files(src) == [path]  # the copy is not part of the bag folder
+
+
+def test_learner_refuses_resume_without_its_checkpoint(tmp_path):
+    """resume=true with a mistyped checkpoint path is an error naming it, never a silent fresh start."""
+    missing = tmp_path / "typo.pt"
+    log = tmp_path / "learner.log"
+    from proc_util import start
+    p = start(["-m", "sm_learner.nodes.learner", "--ros-args", "-p", "resume:=true", "-p", f"checkpoint:={missing}"], log)
+    try:
+        rc = p.wait(timeout=120)
+    finally:
+        reap([p])
+    text = log.read_text()
+    assert rc == 2, text
+    assert f"parameter checkpoint='{missing}'" in text and "does not exist" in text, text
