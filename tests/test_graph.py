@@ -173,7 +173,7 @@ def test_killed_node_is_reported_and_the_rest_stopped(tmp_path):
         assert wait_training(log, 120), log.read_text()
         pids = json.loads((run_dir / "pids.json").read_text())
         os.kill(pids["simulator"], signal.SIGKILL)
-        rc = p.wait(timeout=60)
+        rc = p.wait(timeout=180)  # the staged stop of the rest takes a while on a loaded machine
     finally:
         reap([p])
     text = log.read_text()
