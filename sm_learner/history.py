@@ -65,3 +65,17 @@ def read_history(path) -> dict:
         arr = np.array([float(v) if v not in ("", None) else np.nan for v in vals], dtype=np.float64)
         out[c] = arr.astype(np.int64) if c in ("step", "member") else arr
     return out
+
+
+def truncate_history(path, from_step: int) -> None:
+    """Drop the rows of steps >= ``from_step`` (the steps a resumed run logs again)."""
+    path = Path(path)
+    if not path.exists() or path.stat().st_size == 0:
+        return
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows or tuple(rows[0]) != COLUMNS:
+        raise ValueError(f"{path}: not a metrics history (header {rows[0] if rows else None})")
+    keep = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) < from_step]
+    with open(path, "w", newline="") as f:
+        csv.writer(f).writerows(keep)

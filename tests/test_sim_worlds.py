@@ -74,6 +74,22 @@ def test_arm_kinematics():
     assert np.all(np.linalg.norm(p, axis=1) <= 3 + 1e-12)
 
 
+def test_arm_objects_keep_the_reach_disk_clear():
+    """By default no object intersects the disk the tip reaches at the initial position (the arm is
+    not built inside an object), so MM, which never moves the room, can visit every probe state."""
+    for seed in range(25):
+        w = make_world("arm", seed)
+        assert w.clear_reach and w.objects
+        for o in w.objects:
+            assert math.hypot(*o["center"]) > 3 + o["size"], (seed, o)
+        g, _ = w.probe_grid()
+        assert w.sense(g, np.zeros((len(g), 2)))[1].all()
+    assert make_world("arm", 7).objects == make_world("arm", 7).objects
+    cluttered = make_world("arm", 1, clear_reach=False)       # seed 1's objects cover ~21 % of the disk
+    g, _ = cluttered.probe_grid()
+    assert not cluttered.sense(g, np.zeros((len(g), 2)))[1].all()
+
+
 def test_arm_invalid_outside_room_and_inside_object():
     obj = {"kind": "square", "center": (2.0, 0.0), "size": 0.8}
     w = make_world("arm", 0, objects=[obj])
@@ -150,6 +166,8 @@ def test_describe_is_json():
     ("arm_rgb", {"n_pixels": 0}, "n_pixels"),
     ("arm", {"max_range": -1.0}, "max_range"),
     ("arm", {"bogus": 1}, "bogus"),
+    ("arm", {"clear_reach": "yes"}, "clear_reach"),
+    ("arm", {"clear_reach": True, "object_size": (2.0, 2.5)}, "clear_reach"),
     ("discrete", {"grid_size": 0}, "grid_size"),
     ("discrete", {"window": 11}, "window"),
 ])

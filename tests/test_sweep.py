@@ -1,23 +1,121 @@
-"""The reproduction sweep runs in quick mode and writes its histories, table and pictures."""
+"""sm-reproduce in quick mode: the whole pipeline (every case, figures, results.md, statistics),
+its resume after an interruption, and its CLI alias scripts/reproduce.py."""
 import json
 import subprocess
 import sys
 
+import numpy as np
+import pytest
+import torch
+
 from proc_util import REPO
+from sm_learner.nodes import reproduce as rp
+
+CASES = tuple(rp.schedule("quick"))
 
 
-def test_reproduce_quick_writes_results(tmp_path):
-    out = subprocess.run([sys.executable, "scripts/reproduce.py", "--quick", "--worlds", "discrete,arm",
-                          "--out", str(tmp_path), "--threads", "1"], cwd=REPO, capture_output=True, text=True,
-                         timeout=300)
-    assert out.returncode == 0, out.stdout + out.stderr
-    for world in ("discrete", "arm"):
-        res = json.loads((tmp_path / world / "results.json").read_text())
-        assert set(res["regimes"]) == {"MTM", "MM", "MMT"}
-        for r, v in res["regimes"].items():
-            assert 0 <= v["Q_p"][0] < 1 and v["loss"][0] > 0
-            assert (tmp_path / world / f"{r}.csv").read_text().count("\n") >= 3
-            assert (tmp_path / world / f"projection_{r}.png").stat().st_size > 5000
-        assert (tmp_path / world / "curves.png").stat().st_size > 5000
-    table = (tmp_path / "results.md").read_text()
-    assert table.count("| discrete |") == 3 and table.count("| arm |") == 3
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    torch.set_num_threads(1)
+    results = rp.run(None, out, mode="quick", progress=False)
+    return out, results
+
+
+def test_quick_mode_runs_every_case_and_writes_results(quick_run):
+    out, results = quick_run
+    assert set(results) == set(CASES) == {"discrete", "arm", "arm_rgb_h25", "arm_rgb_h3",
+                                          "discrete_MTM_selu", "discrete_MTM_relu"}
+    for name, res in results.items():
+        case = rp.schedule("quick")[name]
+        assert res["steps_done"] == case.steps
+        assert set(res["regimes"]) == set(case.regimes)
+        for v in res["regimes"].values():
+            assert len(v["Q_p_trials"]) == case.trials == 2
+            assert all(0 < q < 1 for q in v["Q_p_trials"] + v["Q_h_trials"])
+            assert all(np.isfinite(v["loss_trials"]))
+        hist = (out / name / f"{case.regimes[0]}.csv").read_text().splitlines()
+        steps = sorted({int(r.split(",")[0]) for r in hist[1:]})
+        assert steps == list(range(0, case.steps + 1, case.eval_every))
+        assert not list((out / name).glob("checkpoint_*"))
+    # MM on the arm never visits probe states inside objects: the visited variant is reported
+    # beside the headline, over a subset.
+    assert all(0 < f <= 1 for f in results["arm"]["regimes"]["MM"]["visited_fraction"])
+    assert results["arm_rgb_h25"]["config"]["dim_h"] == 25
+    md = (out / "results.md").read_text()
+    for name in CASES:
+        assert f"| {name} |" in md
+    assert "≈ 0.014" in md and "Machine:" in md and "Missing" not in md
+    # Two trials per regime cannot reach p < 0.01 (the exact one-sided U test's smallest p is 1/6).
+    verdict_rows = [line for line in md.splitlines() if "Q_p(MM" in line]
+    assert len(verdict_rows) == 4 and all("NOT shown" in r for r in verdict_rows)
+    figs = out / "figures"
+    for name in CASES:
+        assert (figs / f"{name}_curves.png").stat().st_size > 5000
+        assert (figs / f"{name}_curves.svg").stat().st_size > 5000
+    for r in ("MTM", "MM", "MMT"):
+        assert (figs / f"arm_projection_{r}.svg").exists() and (figs / f"discrete_projection_{r}.png").exists()
+    assert (figs / "arm_spread_MMT.png").exists() and (figs / "arm_rgb_h25_projection_MMT.png").exists()
+
+
+def test_finished_cases_are_kept_on_a_second_call(quick_run):
+    out, results = quick_run
+    again = rp.run(["discrete"], out, mode="quick", progress=False, figures=False)
+    assert again["discrete"] == results["discrete"]
+
+
+def test_interrupted_case_resumes_to_the_uninterrupted_result(quick_run, tmp_path, monkeypatch):
+    out, results = quick_run
+    real_save = rp.Trainer.save
+
+    def save_then_stop(self, path):
+        real_save(self, path)
+        if self.step_count == 200:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(rp.Trainer, "save", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        rp.run(["discrete"], tmp_path, mode="quick", progress=False, figures=False)
+    assert (tmp_path / "discrete" / rp.CHECKPOINT.format("MTM")).exists()
+    assert not (tmp_path / "discrete" / rp.RESULT.format("MTM")).exists()
+    assert "Missing (not run or not finished): discrete" in (tmp_path / "results.md").read_text()
+    monkeypatch.setattr(rp.Trainer, "save", real_save)
+    resumed = rp.run(["discrete"], tmp_path, mode="quick", progress=False, figures=False)["discrete"]
+    for r, v in results["discrete"]["regimes"].items():
+        assert resumed["regimes"][r]["Q_p_trials"] == v["Q_p_trials"]
+        assert resumed["regimes"][r]["loss_trials"] == v["loss_trials"]
+    assert (tmp_path / "discrete" / "MTM.csv").read_text().count("\n") == \
+        (out / "discrete" / "MTM.csv").read_text().count("\n")
+
+
+def test_mann_whitney_verdicts_follow_the_data():
+    lo, hi = list(np.linspace(0.01, 0.02, 10)), list(np.linspace(0.05, 0.06, 10))
+    assert rp.mann_whitney_less(lo, hi) < 1e-4
+    assert rp.mann_whitney_less(hi, lo) > 0.99
+    res = {"arm": {"regimes": {"MTM": {"Q_p_trials": hi}, "MM": {"Q_p_trials": hi[::-1]},
+                               "MMT": {"Q_p_trials": lo}}}}
+    v = {x["hypothesis"]: x for x in rp.verdicts(res)}
+    assert not v["Q_p(MM) < Q_p(MTM)"]["holds"] and v["Q_p(MMT) < Q_p(MM)"]["holds"]
+
+
+def test_cli_alias_and_bad_case(tmp_path):
+    r = subprocess.run([sys.executable, "scripts/reproduce.py", "--quick", "--cases", "discrete,nope",
+                        "--out", str(tmp_path)], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "cases=nope" in r.stderr, r.stderr
+    r = subprocess.run([sys.executable, "scripts/reproduce.py", "--quick", "--trials", "1"], cwd=REPO,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--trials=1" in r.stderr
+    assert json.loads(json.dumps(rp.schedule("paper")["arm"].config_key(0)))["steps"] == 2_000_000
+
+
+def test_arm_diagnostic_clear_reach_disk_makes_mm_sensation_nearly_affine():
+    """scripts/arm_experiments.py diag: with objects kept off the reach disk, none of it is covered
+    and an affine map of p explains far more of the MM sensation than in the rooms before."""
+    r = subprocess.run([sys.executable, "scripts/arm_experiments.py", "diag", "--quick"], cwd=REPO,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    rows = {line.split("|")[1].strip(): line.split("|") for line in r.stdout.splitlines() if line.startswith("| ")}
+    before, clear = rows["before (objects anywhere)"], rows["clear reach disk (default)"]
+    assert json.loads(clear[2]) == [0.0, 0.0] and max(json.loads(before[2])) > 0.05
+    r2 = lambda row: float(row[3].split()[0])  # noqa: E731
+    assert r2(clear) > r2(before) + 0.3

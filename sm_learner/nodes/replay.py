@@ -27,7 +27,6 @@ field); a damaged bag contributes its intact prefix and the damage is reported.
 from __future__ import annotations
 
 import argparse
-import csv
 import hashlib
 import json
 import logging
@@ -49,7 +48,7 @@ from sm_msgs_py.errors import ContractError
 
 from ..data import TransitionData
 from ..errors import CheckpointError, LearnerDataError, TrainingDivergedError
-from ..history import COLUMNS, History
+from ..history import History, truncate_history
 from ..trainer import TrainConfig, Trainer
 
 __all__ = ["BagContents", "ReplayError", "ReplayWarning", "load_bags", "main", "replay"]
@@ -280,15 +279,10 @@ def _write_json(path: Path, obj: dict) -> None:
 
 def _truncate_history(path: Path, from_step: int) -> None:
     """Drop rows from ``from_step`` on (the steps a resumed run logs again)."""
-    if not path.exists() or path.stat().st_size == 0:
-        return
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    if not rows or tuple(rows[0]) != COLUMNS:
-        raise ReplayError(f"{path}: not a metrics history (header {rows[0] if rows else None})")
-    keep = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) < from_step]
-    with open(path, "w", newline="") as f:
-        csv.writer(f).writerows(keep)
+    try:
+        truncate_history(path, from_step)
+    except ValueError as exc:
+        raise ReplayError(str(exc)) from None
 
 
 def _stats(values: Sequence[float]) -> tuple[float, float]:

@@ -40,7 +40,9 @@ class ArmWorld(World):
     * ``n_objects`` (3..8, uniform) static objects: squares / triangles (pymunk.Poly) and
       circles (pymunk.Circle); kind uniform, size (circumradius / radius) uniform in
       ``object_size`` (0.5..1.5), random rotation, position uniform such that the object lies
-      fully inside the room (objects may overlap each other and the arm base), colour uniform
+      fully inside the room and, with ``clear_reach`` (default), outside the disk the tip can
+      reach at the initial position (radius = sum of the segment lengths: no object is built on
+      the arm; the centre is redrawn until it is); objects may overlap each other. Colour uniform
       RGB in [0, 1]. ``objects=[{"kind", "center", "size", "angle", "colour"}, ...]`` replaces
       the random objects by given ones (tests, pictures). The room is drawn from the seed's world stream, so "arm" and "arm_rgb"
       with the same seed share the same room.
@@ -67,7 +69,7 @@ class ArmWorld(World):
                  segment_lengths: Sequence[float] = (1.0, 1.0, 1.0), n_rays: int = 10, n_pixels: int = 16,
                  fov_deg: float = 360.0, max_range: float | None = None, n_objects: tuple = (3, 8),
                  object_size: tuple = (0.5, 1.5), translation_amplitude: float | None = None,
-                 chunk_size: int = 1024, objects: Sequence[dict] | None = None):
+                 chunk_size: int = 1024, objects: Sequence[dict] | None = None, clear_reach: bool = True):
         if sensor not in ("distance", "rgb"):
             raise SimConfigError("sensor", sensor, "must be one of distance, rgb")
         self.sensor = sensor
@@ -95,6 +97,13 @@ class ArmWorld(World):
         self.translation_amplitude = (self.room_width if translation_amplitude is None
                                       else check_positive_float("translation_amplitude", translation_amplitude))
         self.chunk_size = check_positive_int("chunk_size", chunk_size)
+        if not isinstance(clear_reach, (bool, np.bool_)):
+            raise SimConfigError("clear_reach", clear_reach, "must be true or false")
+        self.clear_reach = bool(clear_reach)
+        self.reach = float(sum(lengths))
+        if self.clear_reach and self.reach + 2 * self.object_size_range[0] >= self.room_width / 2:
+            raise SimConfigError("clear_reach", clear_reach, f"no room for an object between the arm's reach "
+                                 f"{self.reach} and the walls at {self.room_width / 2}")
         self.seed = int(seed)
         nj = len(lengths)
         self.joint_names = [f"joint{i + 1}" for i in range(nj)]
@@ -152,6 +161,10 @@ class ArmWorld(World):
                 kind = OBJECT_KINDS[int(rng.integers(0, 3))]
                 size = float(rng.uniform(*self.object_size_range))
                 cx, cy = rng.uniform(-h + size, h - size, 2)
+                # clear_reach: redraw the centre until the object's bounding circle stays out of
+                # the disk the tip can reach at the initial position (no object on the arm).
+                while self.clear_reach and math.hypot(cx, cy) <= self.reach + size:
+                    cx, cy = rng.uniform(-h + size, h - size, 2)
                 angle = float(rng.uniform(0.0, 2 * math.pi))
                 colour = rng.uniform(0.0, 1.0, 3)
                 drawn.append((kind, float(cx), float(cy), size, angle, colour))
@@ -230,7 +243,7 @@ class ArmWorld(World):
                 "n_rays": self.n_rays, "n_pixels": self.n_pixels, "fov_deg": self.fov_deg,
                 "max_range": self.max_range, "n_objects": list(self.n_objects_range),
                 "object_size": list(self.object_size_range),
-                "translation_amplitude": self.translation_amplitude,
+                "translation_amplitude": self.translation_amplitude, "clear_reach": self.clear_reach,
                 "ray_angles": [float(a) for a in self.ray_angles],
                 "wall_colours": WALL_COLOURS.tolist(), "objects": self.objects}
 
