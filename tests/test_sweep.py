@@ -36,7 +36,7 @@ def test_quick_mode_runs_every_case_and_writes_results(quick_run):
             assert all(np.isfinite(v["loss_trials"]))
         hist = (out / name / f"{case.regimes[0]}.csv").read_text().splitlines()
         steps = sorted({int(r.split(",")[0]) for r in hist[1:]})
-        assert steps == list(range(0, case.steps + 1, case.eval_every))
+        assert steps == sorted(set(range(0, case.steps + 1, case.eval_every)) | {case.steps})
         assert not list((out / name).glob("checkpoint_*"))
     # MM on the arm never visits probe states inside objects: the visited variant is reported
     # beside the headline, over a subset.
@@ -70,7 +70,7 @@ def test_interrupted_case_resumes_to_the_uninterrupted_result(quick_run, tmp_pat
 
     def save_then_stop(self, path):
         real_save(self, path)
-        if self.step_count == 200:
+        if self.step_count == 100:
             raise KeyboardInterrupt
 
     monkeypatch.setattr(rp.Trainer, "save", save_then_stop)

@@ -30,6 +30,7 @@ import json
 import math
 import os
 import platform
+import signal
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -117,8 +118,8 @@ def schedule(mode: str = "default", trials: int | None = None, scale: float = 1.
         st = dict(discrete=2_000_000, arm=2_000_000, rgb=2_000_000, long=4_000_000)
         n, ev, tr, decay = 3_000_000, 10_000, 10, 1_000_000
     elif mode == "quick":
-        st = dict(discrete=300, arm=300, rgb=150, long=300)
-        n, ev, tr = 4_000, 100, 2
+        st = dict(discrete=200, arm=200, rgb=100, long=200)
+        n, ev, tr = 3_000, 100, 2
     else:
         # Sized for the shared 2-core machine (about 10 minutes when idle; it ran at a sixth of
         # that speed under the team's load). --scale 4 is about 40 minutes on the idle machine.
@@ -293,7 +294,7 @@ def mann_whitney_less(x, y) -> float:
     """One-sided Mann-Whitney U p-value for 'x tends to be smaller than y' (exact for small samples)."""
     from scipy.stats import mannwhitneyu
 
-    return float(mannwhitneyu(np.asarray(x, float), np.asarray(y, float), alternative="less").pvalue)
+    return float(mannwhitneyu(np.asarray(x, float), np.asarray(y, float), alternative="less", method="exact").pvalue)
 
 
 HYPOTHESES = (("MM", "MTM"), ("MMT", "MM"))
@@ -348,7 +349,8 @@ def results_markdown(cases: list[Case], results: dict[str, dict], mode: str, alp
             lines.append(f"| {c.name} | {r} | {len(v['Q_p_trials'])} | {res['steps_done']:,} | "
                          f"{_ms(v['loss_trials'], '.3g')} | {_ms(v['Q_p_trials'])} | {_ms(v['Q_h_trials'])} | "
                          f"{vis} | {paper} | {_fmt_s(res.get('parts', {}).get(r, res['wall_s']))} |")
-    lines += ["", "Time per case (collection + training): " + ", ".join(
+    lines += ["", "Time per case (collection + training, the sum of its regimes' parts; with --jobs the parts "
+              "run at the same time, so the run's wall time is shorter): " + ", ".join(
         f"{n} {_fmt_s(r['wall_s'])}" for n, r in results.items()) +
         f"; total {_fmt_s(sum(r['wall_s'] for r in results.values()))}.", ""]
     if missing:
@@ -366,29 +368,58 @@ def results_markdown(cases: list[Case], results: dict[str, dict], mode: str, alp
 
 
 # ---------------------------------------------------------------------------------- figures
-def make_figures(cases: list[Case], results: dict[str, dict], out: Path, fig_dir: Path) -> list[Path]:
-    from ..plots import plot_curves, plot_paper_projection, plot_spread
-
-    files = []
+def _figure_tasks(cases: list[Case], results: dict[str, dict], out: Path, fig_dir: Path) -> list[tuple]:
+    """(plot function name, args, kwargs) for every figure of the finished parts."""
+    tasks = []
     for c in cases:
         if c.name not in results:
             continue
         cdir = out / c.name
         done = [r for r in c.regimes if r in results[c.name]["regimes"]]
-        files.append(plot_curves({r: cdir / f"{r}.csv" for r in done}, fig_dir / f"{c.name}_curves.png",
-                                 title=f"{c.name}: mean ± std over {c.trials} trials", svg=True))
+        tasks.append(("plot_curves", ({r: cdir / f"{r}.csv" for r in done}, fig_dir / f"{c.name}_curves.png"),
+                      {"title": f"{c.name}: mean ± std over {c.trials} trials", "svg": True}))
         for r in done:
-            fin = np.load(cdir / FINAL.format(r))
-            q = dissimilarities(fin["h"][0], fin["positions"][0])
-            files.append(plot_paper_projection(
-                fin["grid"][0], fin["h"][0], fin["positions"][0], fig_dir / f"{c.name}_projection_{r}.png",
-                title=f"{c.name} {r}, trial 0: Q_p {q['Q_p']:.4f}, Q_h {q['Q_h']:.4f}"))
-            if r == "MMT":
-                n = min(4, len(fin["h"]))
-                files.append(plot_spread(list(fin["h"][:n]), list(fin["positions"][:n]),
-                                         [f"trial {k}" for k in fin["trials"][:n]], fig_dir / f"{c.name}_spread_MMT.png",
-                                         title=f"{c.name} MMT: several trials side by side (the paper's spread solutions)"))
+            tasks.append(("_projection_figure", (cdir / FINAL.format(r), fig_dir, c.name, r), {}))
+    return tasks
+
+
+def _projection_figure(final: Path, fig_dir: Path, name: str, regime: str) -> list[Path]:
+    from ..plots import plot_paper_projection, plot_spread
+
+    fin = np.load(final)
+    q = dissimilarities(fin["h"][0], fin["positions"][0])
+    files = [plot_paper_projection(fin["grid"][0], fin["h"][0], fin["positions"][0],
+                                   fig_dir / f"{name}_projection_{regime}.png",
+                                   title=f"{name} {regime}, trial 0: Q_p {q['Q_p']:.4f}, Q_h {q['Q_h']:.4f}")]
+    if regime == "MMT":
+        n = min(4, len(fin["h"]))
+        files.append(plot_spread(list(fin["h"][:n]), list(fin["positions"][:n]),
+                                 [f"trial {k}" for k in fin["trials"][:n]], fig_dir / f"{name}_spread_MMT.png",
+                                 title=f"{name} MMT: several trials side by side (the paper's spread solutions)"))
     return files
+
+
+def _figure(task: tuple):
+    from .. import plots
+
+    fn, args, kwargs = task
+    return (globals().get(fn) or getattr(plots, fn))(*args, **kwargs)
+
+
+def make_figures(cases: list[Case], results: dict[str, dict], out: Path, fig_dir: Path, jobs: int = 1) -> None:
+    """Every figure of the finished parts; with ``jobs`` > 1 in that many worker processes (each
+    in its own session, like the training parts)."""
+    tasks = _figure_tasks(cases, results, out, fig_dir)
+    if jobs <= 1:
+        for t in tasks:
+            _figure(t)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx, initializer=os.setsid) as pool:
+        list(pool.map(_figure, tasks))
 
 
 # -------------------------------------------------------------------------------------- CLI
@@ -406,9 +437,22 @@ def _run_children(cases: list[Case], out: Path, mode: str, seed: int, trials: in
                   resume: bool, jobs: int, threads: int, prog: Progress, scale: float = 1.0) -> None:
     """Run the cases in up to ``jobs`` child processes (one case each; each writes its own
     result.json, the parent then gathers them). A failed child fails the run, naming its case."""
+    pending, running, failed = list(cases), {}, []
+    try:
+        _supervise(pending, running, failed, out, mode, seed, trials, device, resume, jobs, threads, scale)
+    except KeyboardInterrupt:
+        for proc in running.values():        # children have their own sessions: stop them here
+            proc.send_signal(signal.SIGINT)
+        for proc in running.values():
+            proc.wait()
+        raise
+    if failed:
+        raise RuntimeError(f"case(s) failed: {', '.join(failed)}")
+
+
+def _supervise(pending, running, failed, out, mode, seed, trials, device, resume, jobs, threads, scale) -> None:
     import subprocess
 
-    pending, running, failed = list(cases), {}, []
     while pending or running:
         while pending and len(running) < jobs:
             c = pending.pop(0)
@@ -418,7 +462,9 @@ def _run_children(cases: list[Case], out: Path, mode: str, seed: int, trials: in
             cmd += {"paper": ["--paper"], "quick": ["--quick"]}.get(mode, [])
             cmd += (["--trials", str(trials)] if trials else []) + (["--device", device] if device else [])
             cmd += ([] if resume else ["--fresh"]) + ["--scale", repr(scale)]
-            running[f"{c.name}/{c.tag}"] = subprocess.Popen(cmd)
+            # Its own session: on a shared machine with autogroup scheduling each part then gets
+            # a process's share of the CPU, as the ROS nodes that launchers start do.
+            running[f"{c.name}/{c.tag}"] = subprocess.Popen(cmd, start_new_session=True)
         time.sleep(0.5)
         for name, proc in list(running.items()):
             if proc.poll() is not None:
@@ -426,11 +472,7 @@ def _run_children(cases: list[Case], out: Path, mode: str, seed: int, trials: in
                 if proc.returncode != 0:
                     failed.append(f"{name} (exit {proc.returncode})")
                     if proc.returncode == 130:
-                        for other in running.values():
-                            other.terminate()
                         raise KeyboardInterrupt
-    if failed:
-        raise RuntimeError(f"case(s) failed: {', '.join(failed)}")
 
 
 def run(case_names: list[str] | None = None, out: Path | str = "runs/reproduce", mode: str = "default",
@@ -469,7 +511,7 @@ def run(case_names: list[str] | None = None, out: Path | str = "runs/reproduce",
             (out / "results.md").write_text(results_markdown(cases, results, mode))
             if figures and results:
                 prog.say("figures ...")
-                make_figures(cases, results, out, out / "figures")
+                make_figures(cases, results, out, out / "figures", jobs)
     prog.say(f"done in {_fmt_s(time.time() - prog.t0)}; {out / 'results.md'}")
     return results
 
