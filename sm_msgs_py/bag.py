@@ -648,47 +648,33 @@ class BagReader:
                     for ch in self._summary.channels.values()}
         return {t: ty for t, ty, _ in self._scan_channels()}
 
-    def _scan_channels(self):
-        out = []
-        schemas: dict[int, Schema] = {}
+    def _scan_records(self):
+        """Every record up to the first damage, by a plain scan (no summary needed)."""
         try:
             with open(self.path, "rb") as f:
-                for rec in StreamReader(f, validate_crcs=True, record_size_limit=self._size_limit()).records:
-                    if isinstance(rec, Schema):
-                        schemas[rec.id] = rec
-                    elif isinstance(rec, Channel):
-                        s = schemas.get(rec.schema_id)
-                        out.append((rec.topic, s.name if s else "", rec.id))
-        except Exception:  # noqa: BLE001
-            pass
-        return out
+                yield from StreamReader(f, validate_crcs=True, record_size_limit=self._size_limit()).records
+        except Exception:  # noqa: BLE001 - damage: keep what was read
+            return
+
+    def _scan_channels(self):
+        schemas, channels = self.schemas_and_channels()
+        return [(ch.topic, schemas[ch.schema_id].name if ch.schema_id in schemas else "", ch.id)
+                for ch in channels.values()]
 
     def metadata(self) -> dict[str, dict[str, str]]:
         """The file's MCAP metadata records by name (e.g. ``sm_recorder``: what was not recorded);
         read by scanning, so a bag without summary still gives those written before the damage."""
-        out: dict[str, dict[str, str]] = {}
-        try:
-            with open(self.path, "rb") as f:
-                for rec in StreamReader(f, validate_crcs=True, record_size_limit=self._size_limit()).records:
-                    if isinstance(rec, Metadata):
-                        out[rec.name] = dict(rec.metadata)
-        except Exception:  # noqa: BLE001 - damage: keep what was read
-            pass
-        return out
+        return {rec.name: dict(rec.metadata) for rec in self._scan_records() if isinstance(rec, Metadata)}
 
     def schemas_and_channels(self) -> tuple[dict[int, Schema], dict[int, Channel]]:
         """Every schema and channel record before any damage (what :func:`repair` copies)."""
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
-        try:
-            with open(self.path, "rb") as f:
-                for rec in StreamReader(f, validate_crcs=True, record_size_limit=self._size_limit()).records:
-                    if isinstance(rec, Schema):
-                        schemas[rec.id] = rec
-                    elif isinstance(rec, Channel):
-                        channels[rec.id] = rec
-        except Exception:  # noqa: BLE001
-            pass
+        for rec in self._scan_records():
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
         return schemas, channels
 
     def _size_limit(self) -> int:
