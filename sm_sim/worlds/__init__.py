@@ -5,12 +5,13 @@ from ..errors import SimConfigError, check_seed
 from .arm import ArmWorld
 from .base import World
 from .discrete import DiscreteWorld
+from .mujoco_arm import MujocoArmWorld      # imports mujoco only when a world is built
 
-WORLDS = ("discrete", "arm", "arm_rgb")
+WORLDS = ("discrete", "arm", "arm_rgb", "mujoco_arm")
 
 
 def make_world(name: str, seed: int, **params) -> World:
-    """Build a world by name ("discrete", "arm", "arm_rgb"); ``params`` are its parameters.
+    """Build a world by name ("discrete", "arm", "arm_rgb", "mujoco_arm"); ``params`` are its parameters.
 
     Unknown names or parameters and bad values raise SimConfigError naming them.
     """
@@ -21,6 +22,8 @@ def make_world(name: str, seed: int, **params) -> World:
         cls, extra = ArmWorld, {"sensor": "distance"}
     elif name == "arm_rgb":
         cls, extra = ArmWorld, {"sensor": "rgb"}
+    elif name == "mujoco_arm":
+        cls, extra = MujocoArmWorld, {}
     else:
         raise SimConfigError("world", name, f"must be one of {', '.join(WORLDS)}")
     import inspect
@@ -32,4 +35,4 @@ def make_world(name: str, seed: int, **params) -> World:
     return cls(seed, **extra, **params)
 
 
-__all__ = ["World", "DiscreteWorld", "ArmWorld", "make_world", "WORLDS", "SimConfigError"]
+__all__ = ["World", "DiscreteWorld", "ArmWorld", "MujocoArmWorld", "make_world", "WORLDS", "SimConfigError"]
