@@ -5,6 +5,7 @@ Real node processes in this test run's ROS domain, reaped by PID.
 from __future__ import annotations
 
 import json
+import re
 import time
 from pathlib import Path
 
@@ -13,7 +14,7 @@ import pytest
 
 from sm_msgs_py import topics
 from sm_msgs_py.bag import bag_summary
-from proc_util import reap
+from proc_util import reap, wait_for
 from test_graph import launch, ros_node  # noqa: F401 - the fixture
 
 pytestmark = pytest.mark.integration
@@ -67,6 +68,44 @@ def test_the_bag_holds_every_message_every_node_published(tmp_path):
     assert counts[topics.SIMULATOR_STATUS.absolute] + early == published[topics.SIMULATOR_STATUS.absolute]["sm_simulator"]
     assert summary["sequence_gaps"] == {}
     assert summary["transitions"]["received_by_learner"] == summary["transitions"]["collected"] == 6000
+
+
+def test_a_foreign_publisher_does_not_make_a_complete_run_incomplete(tmp_path):
+    """Undecodable bytes on the latched inputs (dropped by the middleware: a gap in the foreign
+    writer's numbers), then a conflicting world: the run's own record is complete, so the run
+    completes; the foreign publisher is named in summary.json and in the final line."""
+    from proc_util import start
+
+    run_dir, log = tmp_path / "run", tmp_path / "launch.log"
+    foreign_log = tmp_path / "foreign.log"
+    p = launch(run_dir, "--transitions", "6000", "--steps", "2000", "-p", "learner.warmup=1000",
+               "-p", "learner.eval_every=200", log=log)
+    foreign = None
+    try:
+        domain = wait_for(lambda: re.search(r"domain (\d+)", log.read_text(errors="replace")), 60, 0.2)
+        assert domain, log.read_text()
+        number = re.search(r"domain (\d+)", log.read_text()).group(1)
+        foreign = start(["tests/procs/foreign_latched_pub.py", "20"], foreign_log, {"ROS_DOMAIN_ID": number})
+        rc = p.wait(timeout=600)
+    finally:
+        reap([p] + ([foreign] if foreign else []))
+    text = log.read_text()
+    assert "one conflicting world" in foreign_log.read_text(), (foreign_log.read_text(), text[-2000:])
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert rc == 0, text[-3000:]
+    assert summary["status"] == "completed", summary["checks"]
+    assert summary["transitions"]["received_by_learner"] == summary["transitions"]["collected"] == 6000
+    world = topics.WORLD_DESCRIPTION.absolute
+    foreign_report = summary["foreign_publishers"]
+    assert world in foreign_report, foreign_report
+    assert [q["node"] for q in foreign_report[world]["publishers"]] == ["/foreign_node"]
+    assert len(foreign_report[world]["publishers"][0]["gid"]) >= 32
+    # its 21 messages are in the bag (whether the readers saw a gap in its numbers depends on
+    # timing; the verdict over gaps is covered exactly in test_reliability.py)
+    assert foreign_report[world]["messages_seen"] == 21, foreign_report
+    assert summary["latched_conflicts"].get("sm_learner", 0) >= 1, summary["latched_conflicts"]
+    last = text.rstrip().splitlines()[-1]
+    assert "bag_complete ok" in last and "foreign publishers" in last and world in last, last
 
 
 def test_refused_settings_and_a_stall_are_named(tmp_path):
@@ -139,8 +178,10 @@ def test_faults_leave_every_node_running_and_the_run_honest(tmp_path, ros_node):
                         and diags.get("sm_evaluator", {}).get("conflicts", 0) >= 1
                         and diags.get("sm_evaluator", {}).get("degenerate", 0) >= 1
                         and diags.get("sm_explorer", {}).get("rejected", 0) >= 2
-                        and diags.get("sm_explorer", {}).get("conflicts", 0) >= 1, 120)
+                        and diags.get("sm_explorer", {}).get("conflicts", 0) >= 1, 240)
         assert ok, (diags, logs())
+        reap(extra)  # it repeats its faults until stopped (a late-matching subscriber still gets them)
+        extra.clear()
         # the good state stayed: encodings of the simulator's probe grid are still evaluated
         n = len(metrics)
         assert spin_until(ros_node, lambda: len(metrics) >= n + 2 and all(

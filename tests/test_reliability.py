@@ -130,6 +130,33 @@ def test_transition_check_compares_received_with_collected():
     assert launch_checks.check_metrics(["learner"], {}, 0)["status"] == "skipped"
 
 
+def test_bag_check_leaves_a_foreign_publishers_gaps_to_it_and_keeps_the_runs_own_decisive():
+    world, transitions = topics.WORLD_DESCRIPTION.absolute, topics.TRANSITIONS.absolute
+    summary = {"indexed": True, "damaged": False, "message_counts": {world: 22, transitions: 60}}
+    diagnostics = {"sm_simulator": {topic_key("published", world): 1, topic_key("published", transitions): 60}}
+    report = {"recorded": {world: 22, transitions: 60}, "pending_topics": [], "by_publisher": {},
+              "per_topic": {world: {"received": 22, "gaps": 19, "missed_before_first": 0},
+                            transitions: {"received": 60, "gaps": 0, "missed_before_first": 0}},
+              "publishers": {world: {"01aa": "/sm_simulator", "02bb": "/foreign_node"},
+                             transitions: {"03cc": "/sm_simulator"}}}
+    verdict = launch_checks.judge_bag(Path("bag"), summary, report, diagnostics)
+    assert verdict["status"] == "ok", verdict
+    assert verdict["foreign_publishers"] == {world: {"publishers": [{"node": "/foreign_node", "gid": "02bb"}],
+                                                     "messages_seen": 21, "gaps": 19}}
+    # the same gaps where only the run's own nodes publish: the recording lost messages
+    own_only = dict(report, publishers={world: {"01aa": "/sm_simulator"}})
+    verdict = launch_checks.judge_bag(Path("bag"), summary, own_only, diagnostics)
+    assert verdict["status"] == "failed" and "sequence gaps in the recording" in verdict["detail"], verdict
+    # a foreign publisher does not excuse the run's own messages missing from the bag
+    short = dict(summary, message_counts={world: 22, transitions: 59})
+    verdict = launch_checks.judge_bag(Path("bag"), short, dict(report, publishers={
+        **report["publishers"], transitions: {"03cc": "/sm_simulator", "04dd": "/foreign_node"}}), diagnostics)
+    assert verdict["status"] == "failed" and f"{transitions}: 59 of 60" in verdict["detail"], verdict
+    # in a namespace, the run's nodes are the namespaced ones
+    assert launch_checks.own_node("/robot1/sm_simulator", "/robot1")
+    assert not launch_checks.own_node("/sm_simulator", "/robot1") and not launch_checks.own_node("/robot1/x", "/robot1")
+
+
 # ---------------------------------------------------------------------- crash consistency
 def _indices(path: Path) -> list[int]:
     with warnings.catch_warnings():

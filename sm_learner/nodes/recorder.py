@@ -119,6 +119,7 @@ class Recorder(Node):
         self._subs: dict[str, Any] = {}
         self._lock = threading.Lock()
         self._pending: set[str] = set()
+        self.graph_publishers: dict[str, dict[str, str]] = {}  # topic -> {publisher gid (hex): node}
         contract = _contract()
         for resolved, asked in self.wanted.items():
             t = contract.get(asked.lstrip("/")) if not asked.startswith("/") else None
@@ -155,7 +156,9 @@ class Recorder(Node):
             recv = time.time_ns()
             sent = int(info.get("source_timestamp", 0) or 0) if isinstance(info, dict) else 0
             seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
-            self.sequences.see(name, int(seq) if seq is not None else None, self._stream(data) if diag else None)
+            lost = self.sequences.see(name, int(seq) if seq is not None else None, self._stream(data) if diag else None)
+            if lost:
+                self._note_publishers(name)  # who could have sent it: the graph at the moment of the gap
             if not self.writer.closed:
                 self.writer.write_raw(name, data, recv, sent or recv)
 
@@ -163,7 +166,21 @@ class Recorder(Node):
         durability = "transient local" if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile"
         self.get_logger().info(f"recording {name} [{type_name}] ({durability})")
 
+    def _note_publishers(self, name: str) -> None:
+        """Remember every publisher the graph shows on ``name`` (node and gid): rclpy gives no
+        publisher per sample, so a gap is judged against who was publishing."""
+        try:
+            infos = self.get_publishers_info_by_topic(name)
+        except Exception:  # noqa: BLE001 - graph query failures only cost the attribution
+            return
+        seen = self.graph_publishers.setdefault(name, {})
+        for info in infos:
+            node = (info.node_namespace.rstrip("/") + "/" + info.node_name) if info.node_name else "?"
+            seen[bytes(info.endpoint_gid).hex()] = node
+
     def _discover(self) -> None:
+        for name in self._subs:
+            self._note_publishers(name)
         if not self._pending:
             return
         for name, type_name, offers in published_pending(self, self._pending):
@@ -189,7 +206,8 @@ class Recorder(Node):
         return {"recorded": dict(self.writer.counts), "per_topic": per,
                 "missed_before_first": sum(v["missed_before_first"] for v in per.values()),
                 "gaps": sum(v["gaps"] for v in per.values()), "pending_topics": sorted(self._pending),
-                "by_publisher": {f"{t}|{k}": dict(c) for (t, k), c in self.sequences.by_stream.items()}}
+                "by_publisher": {f"{t}|{k}": dict(c) for (t, k), c in self.sequences.by_stream.items()},
+                "publishers": {t: dict(v) for t, v in self.graph_publishers.items()}}
 
     # -- counters
     def counters(self) -> dict[str, int]:

@@ -538,6 +538,8 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
                                                        obs.diagnostics.get("sm_learner", {}).get("received", 0))),
                         "rejected": sum(rejected.values()), "rejected_by_node": rejected},
         "sequence_gaps": launch_checks.gaps_by_node(obs.diagnostics),
+        # nodes outside this run that published on its topics: reported, not counted as the run's loss
+        "foreign_publishers": checks["bag_complete"].get("foreign_publishers") or {},
         "node_counters": obs.diagnostics,
         "unexpected_errors": {n: int(v.get("unexpected", 0)) for n, v in obs.diagnostics.items() if v.get("unexpected")},
         "latched_conflicts": {n: int(v.get("conflicts", 0)) for n, v in obs.diagnostics.items() if v.get("conflicts")},
@@ -653,6 +655,14 @@ def final_report(summary: dict[str, Any]) -> str:
         parts.append(f"{name} {c['status']}" + (f" ({c['detail']})" if c["status"] == "failed" else ""))
     if summary.get("stalled"):
         parts.append(f"stalled: {summary['stalled']}")
+    foreign = summary.get("foreign_publishers") or {}
+    if foreign:
+        rejected = sum(summary.get("transitions", {}).get("rejected_by_node", {}).values())
+        conflicts = sum((summary.get("latched_conflicts") or {}).values())
+        parts.append("foreign publishers (not this run's; see summary.json): " + ", ".join(
+            f"{t} from {'/'.join(sorted({p['node'] for p in v['publishers']}))} "
+            f"({v['messages_seen']} recorded, {v['gaps']} gaps)" for t, v in sorted(foreign.items()))
+            + f"; the nodes rejected {rejected} message(s) and {conflicts} conflicting latched input(s)")
     return f"[sm-launch] {summary['status']}; checks: " + "; ".join(parts)
 
 

@@ -17,6 +17,8 @@ from sm_msgs_py.reliability import per_topic
 
 NODE_NAMES = {"recorder": "sm_recorder", "simulator": "sm_simulator", "learner": "sm_learner",
               "evaluator": "sm_evaluator", "explorer": "sm_explorer"}
+# Nodes of a run (and the launcher's observer): any other publisher on the run's topics is foreign.
+OWN_NODE_NAMES = tuple(NODE_NAMES.values()) + ("sm_robot", "sm_fake_arm", "sm_foxglove", "sm_launch")
 # Topics that carry messages before the explorer starts (periodic status): a recorder may miss the
 # first few of each publisher; the bag's sm_recorder metadata says exactly how many.
 EARLY_TOPICS = (topics.DIAGNOSTICS, topics.SIMULATOR_STATUS)
@@ -203,6 +205,12 @@ def check_bag(present: list[str], bag_path: Path, diagnostics: Mapping[str, Mapp
         summary, report = recorder_report(bag_path)
     except Exception as exc:  # noqa: BLE001 - an unreadable bag is a failed check, not a crash
         return _check(False, f"bag unreadable: {exc}")
+    return judge_bag(bag_path, summary, report, diagnostics, namespace)
+
+
+def judge_bag(bag_path: Path, summary: Mapping[str, Any], report: Mapping[str, Any],
+              diagnostics: Mapping[str, Mapping[str, float]], namespace: str = "/") -> dict[str, Any]:
+    """The bag check over a bag's summary and the recorder's completeness record (pure)."""
     problems = []
     diag_topic = _name(topics.DIAGNOSTICS, namespace)
     strict = {_name(t, namespace) for t in STRICT_TOPICS}
@@ -246,18 +254,45 @@ def check_bag(present: list[str], bag_path: Path, diagnostics: Mapping[str, Mapp
             continue
         problems.append(f"{topic}: {recorded} of {n} published messages recorded")
     gaps = {t: v["gaps"] for t, v in per.items() if v.get("gaps")}
-    strict_gaps = {t: n for t, n in gaps.items() if t in strict}
+    foreign = foreign_publishers(report.get("publishers", {}), per, published, counts, namespace)
+    # A gap on a topic a foreign node also published on is not the run's own loss when every
+    # message the run's own nodes published is in the bag (checked above): rclpy names no
+    # publisher per sample, and a foreign writer's samples the middleware dropped (undecodable
+    # bytes) read as a gap. Gaps on topics only the run's nodes published stay decisive.
+    strict_gaps = {t: n for t, n in gaps.items() if t in strict and t not in foreign}
     if strict_gaps:
         problems.append(f"sequence gaps in the recording: {strict_gaps}")
     facts = dict(published={t: n for t, n in published.items() if t in wanted},
                  recorded={t: int(counts.get(t, 0)) for t in published if t in wanted},
-                 not_recorded_before_match=not_recorded, gaps=gaps, not_asked=not_asked)
+                 not_recorded_before_match=not_recorded, gaps=gaps, not_asked=not_asked,
+                 foreign_publishers=foreign)
     if problems:
         return _check(False, "; ".join(problems), **facts)
     detail = f"{sum(published.values())} published messages on {len(published)} topics all recorded"
     if not_recorded:
         detail += f"; {sum(not_recorded.values())} early status message(s) published before the recorder matched"
     return _check(True, detail, **facts)
+
+
+def own_node(node: str, namespace: str = "/") -> bool:
+    """A node of this run: one of the graph's node names, in the run's namespace."""
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return any(node == f"{ns}/{name}" for name in OWN_NODE_NAMES)
+
+
+def foreign_publishers(publishers: Mapping[str, Mapping[str, str]], per: Mapping[str, Mapping[str, int]],
+                       published: Mapping[str, int], counts: Mapping[str, int],
+                       namespace: str = "/") -> dict[str, dict[str, Any]]:
+    """Per topic a node outside this run published on: its publishers (node, gid), the messages
+    the bag holds beyond what the run's own nodes published, and the sequence gaps seen there."""
+    out: dict[str, dict[str, Any]] = {}
+    for topic, by_gid in publishers.items():
+        others = [{"node": node, "gid": gid} for gid, node in sorted(by_gid.items()) if not own_node(node, namespace)]
+        if others:
+            out[topic] = {"publishers": others,
+                          "messages_seen": max(0, int(counts.get(topic, 0)) - int(published.get(topic, 0))),
+                          "gaps": int(per.get(topic, {}).get("gaps", 0))}
+    return out
 
 
 def gaps_by_node(diagnostics: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, int]]:

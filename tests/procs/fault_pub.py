@@ -25,15 +25,8 @@ def status(values: dict) -> DiagnosticArray:
     return DiagnosticArray(status=[s])
 
 
-def main() -> None:
-    n_random = int(sys.argv[1])
-    rclpy.init()
-    node = rclpy.create_node("foreign_node")
-    pubs = {t.name: node.create_publisher(cls, t.name, t.qos) for t, cls in SUBSCRIBED}
-    wait_matched(node, pubs.values(), timeout=60)
-    time.sleep(1.0)
-    rng = np.random.default_rng(8)
-    # conflicting once-published inputs (well formed, consistent with the world's ranges)
+def faults_once(pubs: dict, rng: np.random.Generator) -> None:
+    """Conflicting once-published inputs, impossible status counters and a degenerate encoding."""
     wrong_world = codecs.WorldDescription(world="discrete", joint_names=("x1", "x2", "x3"), motor_low=(0.0,) * 3,
                                           motor_high=(1.0,) * 3, sensation_kind="abstract", sensation_size=4)
     pubs[topics.WORLD_DESCRIPTION.name].publish(codecs.encode_world_description(wrong_world))
@@ -44,7 +37,17 @@ def main() -> None:
     pubs[topics.SIMULATOR_STATUS.name].publish(status({"messages": "1e999", "commands": "1", "attempted": "0", "valid": "0"}))
     # a degenerate encoding: every probe encoded alike
     pubs[topics.ENCODING.name].publish(codecs.encode_matrix(np.zeros((125, 3)), "probe", "encoding"))
-    time.sleep(0.5)
+
+
+def main() -> None:
+    n_random = int(sys.argv[1])
+    rclpy.init()
+    node = rclpy.create_node("foreign_node")
+    pubs = {t.name: node.create_publisher(cls, t.name, t.qos) for t, cls in SUBSCRIBED}
+    wait_matched(node, pubs.values(), timeout=60)
+    time.sleep(1.0)
+    rng = np.random.default_rng(8)
+    faults_once(pubs, rng)
     # random bytes on every subscribed topic: half with a valid CDR encapsulation header
     for i in range(n_random):
         for t, _ in SUBSCRIBED:
@@ -52,6 +55,9 @@ def main() -> None:
             pubs[t.name].publish((b"\x00\x01\x00\x00" + body) if i % 2 else body)
         time.sleep(0.002)
     print(f"published the faults and {n_random} random payloads per topic", flush=True)
+    # A subscriber that matched late (discovery is slow on a busy machine, and one subscriber
+    # matched is not all of them) has missed the volatile faults: repeat them until stopped.
+    node.create_timer(1.0, lambda: faults_once(pubs, rng))
     serve_until_signal(node)
 
 
