@@ -132,14 +132,14 @@ class MujocoArmWorld(World):
                                  "one pitch joint per link: at least 4 joints, one more than the tip's 3-D position)")
         self.segment_lengths = np.array(lengths)
         self.reach = float(sum(lengths))
+        if self.reach >= min(size) / 2.0:
+            raise SimConfigError("segment_lengths", segment_lengths, f"reach {self.reach} must stay inside the room "
+                                 f"(less than half of each side of room_size {size})")
         self.base_height = (size[2] / 2.0 if base_height is None else check_positive_float("base_height", base_height))
         if self.base_height - self.reach <= 0 or self.base_height + self.reach >= size[2]:
             raise SimConfigError("base_height", base_height, f"the tip (reach {self.reach}) must stay between the "
                                  f"floor and the ceiling at {size[2]}: need {self.reach} < base_height < "
                                  f"{size[2] - self.reach}")
-        if self.reach >= min(size[0], size[1]) / 2.0:
-            raise SimConfigError("segment_lengths", segment_lengths, f"reach {self.reach} must stay inside the walls "
-                                 f"(less than half of room_size {size[0]} x {size[1]})")
         self.n_rays = check_positive_int("n_rays", n_rays)
         if ray_frame not in RAY_FRAMES:
             raise SimConfigError("ray_frame", ray_frame, f"must be one of {', '.join(RAY_FRAMES)}")
