@@ -270,3 +270,13 @@ def test_mmt_beats_mtm_in_a_short_learner_run():
     q = [e["Q_p"] for e in tr.evaluate(np.stack([g, g]), np.stack([p, p]))]
     print(f"\nQ_p MTM {q[0]:.4f}  MMT {q[1]:.4f}")
     assert q[1] < 0.7 * q[0], q
+
+
+def test_bench_quick_runs():
+    import subprocess
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / "scripts" / "bench_mujoco.py"), "--quick"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "naive sens/s" in r.stdout and "load average" in r.stdout and "MISMATCH" not in r.stderr
