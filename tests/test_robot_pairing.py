@@ -15,8 +15,8 @@ NAMES = ["j1", "j2"]
 
 
 def config(**over):
-    d = {"joints": {"names": NAMES, "low": [-1.0, -1.0], "high": [1.0, 1.0]},
-         "command": {"topic": "/arm/joint_trajectory", "type": "trajectory"},
+    d = {"joints": {"names": NAMES, "low": [-1.0, -1.0], "high": [1.0, 1.0], "max_velocity": 10.0},
+         "command": {"topic": "/arm/joint_trajectory", "type": "trajectory", "time_from_start": 0.02},
          "sensation": {"topic": "/scan", "type": "LaserScan", "size": 3},
          "settle": {"position_tolerance": 0.01, "velocity_threshold": 0.05, "settle_time": 0.010,
                     "timeout": 1.0, "sensation_timeout": 0.5}}
@@ -287,8 +287,8 @@ def test_clean_ranges_and_images():
     (("settle", "position_tolerance"), [0.1, float("nan")], r"position_tolerance\[1\]"),
 ])
 def test_config_errors_name_the_field_and_value(path, value, match):
-    d = {"joints": {"names": NAMES, "low": [-1.0, -1.0], "high": [1.0, 1.0]},
-         "command": {"topic": "/c"}, "sensation": {"topic": "/scan", "size": 3}}
+    d = {"joints": {"names": NAMES, "low": [-1.0, -1.0], "high": [1.0, 1.0], "max_velocity": 10.0},
+         "command": {"topic": "/c", "time_from_start": 0.1}, "sensation": {"topic": "/scan", "size": 3}}
     d.setdefault(path[0], {})[path[1]] = value
     with pytest.raises(RobotConfigError, match=match):
         robot_config_from_dict(d)

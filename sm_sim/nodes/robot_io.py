@@ -20,7 +20,7 @@ from sm_msgs_py import codecs
 from sm_msgs_py.codecs import stamp_from_ns, stamp_to_ns
 from sm_msgs_py.errors import ContractError
 
-from sm_sim.robot import RobotConfig, clean_ranges, image_sensation
+from sm_sim.robot import RawImage, RobotConfig, clean_ranges
 
 COMMAND_CLASSES = {"trajectory": JointTrajectory, "forward": Float64MultiArray}
 COMMAND_TYPE_NAMES = {"trajectory": "trajectory_msgs/msg/JointTrajectory", "forward": "std_msgs/msg/Float64MultiArray"}
@@ -114,24 +114,32 @@ def encode_joint_state(names: Sequence[str], positions: Sequence[float], velocit
     return msg
 
 
-def sensation_values(msg: Any, cfg: RobotConfig) -> tuple[Optional[np.ndarray], int, str]:
-    """(float32 sensation or None, header stamp, why it is unusable or "")."""
+def sensation_values(msg: Any, cfg: RobotConfig) -> tuple[Any, int, str]:
+    """(float32 sensation, a :class:`RawImage` to decode when paired, or None; header stamp; why it
+    is unusable or ""). A scan's invalid rays follow ``sensation.invalid_rays``; an image's header
+    is checked here, its pixels are decoded only if it is paired."""
     stamp = stamp_to_ns(msg.header.stamp)
-    try:
-        if isinstance(msg, LaserScan):
-            v = clean_ranges(np.frombuffer(msg.ranges, dtype=np.float32) if isinstance(msg.ranges, array.array)
-                             else msg.ranges, msg.range_max, cfg.no_return)
-        elif isinstance(msg, Image):
-            v = image_sensation(msg.height, msg.width, msg.encoding, msg.step, bytes(msg.data), msg.is_bigendian)
-        else:
-            return None, stamp, f"msg={type(msg).__name__}: expected LaserScan or Image"
-    except ValueError as exc:
-        return None, stamp, str(exc)
-    if v.size != cfg.sensation_size:
-        return None, stamp, f"sensation of {v.size} values: the config says sensation.size={cfg.sensation_size}"
-    if not np.all(np.isfinite(v)):
-        return None, stamp, f"{int((~np.isfinite(v)).sum())} NaN reading(s)"
-    return v, stamp, ""
+    if isinstance(msg, LaserScan):
+        v = clean_ranges(np.frombuffer(msg.ranges, dtype=np.float32) if isinstance(msg.ranges, array.array)
+                         else msg.ranges, msg.range_max, cfg.no_return, msg.range_min, cfg.invalid_rays)
+        if v.size != cfg.sensation_size:
+            return None, stamp, f"sensation of {v.size} values: the config says sensation.size={cfg.sensation_size}"
+        if not np.all(np.isfinite(v)):
+            return None, stamp, (f"{int((~np.isfinite(v)).sum())} invalid ray(s) (NaN, or outside [range_min, "
+                                 f"range_max] = [{msg.range_min:g}, {msg.range_max:g}]; sensation.invalid_rays "
+                                 f"{cfg.invalid_rays})")
+        return v, stamp, ""
+    if isinstance(msg, Image):
+        channels = {"rgb8": 3, "bgr8": 3, "mono8": 1, "32FC3": 3}.get(msg.encoding)
+        if channels is None:
+            return None, stamp, f"encoding={msg.encoding!r}: must be one of rgb8, bgr8, mono8, 32FC3"
+        if msg.height * msg.width * channels != cfg.sensation_size:
+            return None, stamp, (f"image {msg.width}x{msg.height} {msg.encoding} has {msg.height * msg.width * channels}"
+                                 f" values: the config says sensation.size={cfg.sensation_size}")
+        if len(msg.data) != msg.step * msg.height:
+            return None, stamp, f"data={len(msg.data)} bytes: expected step*height = {msg.step * msg.height}"
+        return RawImage(msg.height, msg.width, msg.encoding, msg.step, msg.data, msg.is_bigendian), stamp, ""
+    return None, stamp, f"msg={type(msg).__name__}: expected LaserScan or Image"
 
 
 def encode_scan(ranges: Sequence[float], stamp_ns: int, range_max: float, frame_id: str = "laser") -> LaserScan:

@@ -20,6 +20,18 @@ COMMAND_TYPES = {"trajectory": "trajectory_msgs/msg/JointTrajectory",
 SENSATION_TYPES = {"LaserScan": "distance", "Image": "rgb"}
 IMAGE_ENCODINGS = ("rgb8", "bgr8", "mono8", "32FC3")
 MOTOR_STATES = ("command", "measured")
+STAMP_SOURCES = ("header", "arrival")
+# what an invalid LaserScan ray becomes: reject (the reading is invalid, its sample fails), zero,
+# no_return (the no_return value, else the scan's range_max), min (the scan's range_min), keep (as is)
+RAY_POLICIES = {"nan": ("reject", "zero", "no_return"),
+                "below_min": ("reject", "zero", "min", "keep"),
+                "above_max": ("reject", "no_return", "keep")}
+RAY_DEFAULTS = {"nan": "reject", "below_min": "reject", "above_max": "no_return"}
+# a rest-to-rest quintic (zero velocity and acceleration at both ends, what joint_trajectory_controller
+# interpolates when a point gives positions, velocities and accelerations): peak velocity and
+# acceleration for a move of d in T seconds
+QUINTIC_PEAK_VELOCITY = 1.875                 # x d / T
+QUINTIC_PEAK_ACCELERATION = 10 / math.sqrt(3)  # x d / T^2
 
 
 class RobotConfigError(SimConfigError):
@@ -32,6 +44,7 @@ class GroundTruthConfig:
     topic: str
     dims: int = 2                    # x, y (2) or x, y, z (3)
     held_out: int = 200              # visited states held out of training for Q_p / Q_h
+    stamp_source: str = "header"     # header | arrival
 
 
 @dataclass(frozen=True)
@@ -42,19 +55,32 @@ class RobotConfig:
     high: np.ndarray
     command_topic: str
     command_type: str                # trajectory | forward
-    time_from_start: float           # s, JointTrajectory point's time_from_start
+    time_from_start: float           # s, the shortest move (each move is longer when the limits ask)
     joint_state_topic: str
     sensation_topic: str
     sensation_type: str              # LaserScan | Image
     sensation_size: int
     no_return: Optional[float]       # value for an inf range (None: the scan's range_max)
     position_tolerance: np.ndarray   # rad, per joint
-    velocity_threshold: float        # rad/s
+    velocity_threshold: np.ndarray   # rad/s, per joint
     settle_time: float               # s the arm must stay within tolerance
     settle_timeout: float            # s from the command to settled, else the command is discarded
     sensation_timeout: float         # s from settled to a sensation stamped after it
     silent_warning: float            # s without any sensation before a warning
     motor_state: str = "command"     # the m of a transition: the command or the measured mean
+    max_velocity: Optional[np.ndarray] = None      # rad/s per joint: no move is faster
+    max_acceleration: Optional[np.ndarray] = None  # rad/s^2 per joint (None: velocity only)
+    max_step: Optional[np.ndarray] = None          # rad per joint: the largest move (None: the whole box)
+    continuous: tuple[bool, ...] = ()              # per joint: compared by the shortest angle
+    joint_stamp_source: str = "header"
+    joint_stamp_bound: float = 0.005               # s: split JointState messages merged within this
+    sensation_stamp_source: str = "header"
+    sensation_latency: float = 0.0                 # s subtracted from each sensation stamp
+    invalid_rays: dict = field(default_factory=lambda: dict(RAY_DEFAULTS))
+    sensation_buffer_bytes: int = 256 << 20        # bound of the buffered sensations
+    max_skew: float = 0.25                         # s: streams' latencies differing more fail as clock_skew
+    latency_drift: float = 0.1                     # s: a stream's latency changing more warns
+    transitions_max_bytes: int = 8 << 20           # one /sm/transitions message at most
     probe_per_joint: int = 8
     transitions_per_message: int = 100
     ground_truth: Optional[GroundTruthConfig] = None
@@ -69,12 +95,53 @@ class RobotConfig:
     def n_joints(self) -> int:
         return len(self.joint_names)
 
+    @property
+    def rows_per_message(self) -> int:
+        """Rows of one transitions message: ``transitions_per_message``, fewer when a row is big."""
+        row = 4 * 2 * (self.n_joints + self.sensation_size)
+        return max(1, min(self.transitions_per_message, self.transitions_max_bytes // row))
+
+    def move_duration(self, start: np.ndarray, target: np.ndarray) -> float:
+        """Seconds a rest-to-rest move from ``start`` to ``target`` takes within the joint limits
+        (never shorter than ``time_from_start``); see :func:`move_duration`."""
+        return move_duration(np.asarray(target, np.float64) - np.asarray(start, np.float64), self.max_velocity,
+                             self.max_acceleration, self.time_from_start)
+
+    def longest_move(self) -> tuple[float, int]:
+        """(seconds, joint) of the slowest move the explorer may send: the whole box, or max_step."""
+        span = self.high - self.low
+        if self.max_step is not None:
+            span = np.minimum(span, self.max_step)
+        per = [move_duration(np.where(np.arange(self.n_joints) == j, span, 0.0), self.max_velocity,
+                             self.max_acceleration, self.time_from_start) for j in range(self.n_joints)]
+        j = int(np.argmax(per))
+        return per[j], j
+
     def probe_grid(self) -> np.ndarray:
         """Regular grid strictly inside the joint limits: cell centres, first joint slowest."""
         axes = [lo + (np.arange(self.probe_per_joint) + 0.5) * (hi - lo) / self.probe_per_joint
                 for lo, hi in zip(self.low, self.high)]
         grids = np.meshgrid(*axes, indexing="ij")
         return np.stack([g.ravel() for g in grids], axis=1)
+
+
+def move_duration(delta: np.ndarray, max_velocity: Optional[np.ndarray], max_acceleration: Optional[np.ndarray],
+                  minimum: float = 0.0) -> float:
+    """The shortest rest-to-rest quintic move over ``delta`` (rad per joint) whose peak velocity and
+    acceleration stay within the limits: T = max(1.875 |d| / v_max, sqrt(5.77 |d| / a_max), minimum)."""
+    d = np.abs(np.asarray(delta, dtype=np.float64))
+    t = float(minimum)
+    if max_velocity is not None and d.size:
+        t = max(t, float(np.max(QUINTIC_PEAK_VELOCITY * d / max_velocity)))
+    if max_acceleration is not None and d.size:
+        t = max(t, float(np.sqrt(np.max(QUINTIC_PEAK_ACCELERATION * d / max_acceleration))))
+    return t
+
+
+def peak_velocity(delta: np.ndarray, duration: float) -> np.ndarray:
+    """Per-joint peak speed (rad/s) of a rest-to-rest quintic move over ``delta`` in ``duration`` s."""
+    d = np.abs(np.asarray(delta, dtype=np.float64))
+    return QUINTIC_PEAK_VELOCITY * d / duration if duration > 0 else np.where(d > 0, np.inf, 0.0)
 
 
 # ------------------------------------------------------------------------ validation helpers
@@ -124,15 +191,40 @@ def _vector(path: str, value: Any, n: int) -> np.ndarray:
     return np.array([_number(f"{path}[{i}]", v) for i, v in enumerate(value)], dtype=np.float64)
 
 
+def _known(d: Any, path: str, known: set) -> None:
+    if d is None:
+        return
+    if not isinstance(d, Mapping):
+        raise RobotConfigError(path, d, "expected a mapping")
+    for key in d:
+        if key not in known:
+            name = f"{path}.{key}" if path else str(key)
+            raise RobotConfigError(name, d[key], f"unknown key (known: {', '.join(sorted(known))})")
+
+
+def _positive_vector(path: str, value: Any, n: int) -> np.ndarray:
+    v = _vector(path, value, n)
+    bad = np.flatnonzero(v <= 0)
+    if bad.size:
+        raise RobotConfigError(f"{path}[{int(bad[0])}]", float(v[bad[0]]), "must be positive")
+    return v
+
+
 def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfig:
     """Validate a parsed robot config (see README, "Connect your arm")."""
     if not isinstance(d, Mapping):
         raise RobotConfigError("robot config", type(d).__name__, "expected a YAML mapping")
-    known = {"name", "joints", "command", "joint_states", "sensation", "settle", "ground_truth", "probe",
-             "transitions_per_message", "motor_state"}
-    for key in d:
-        if key not in known:
-            raise RobotConfigError(str(key), d[key], f"unknown key (known: {', '.join(sorted(known))})")
+    _known(d, "", {"name", "joints", "command", "joint_states", "sensation", "settle", "ground_truth", "probe",
+                   "transitions_per_message", "transitions_max_bytes", "motor_state", "clock"})
+    _known(d.get("joints"), "joints", {"names", "low", "high", "max_velocity", "max_acceleration", "continuous"})
+    _known(d.get("command"), "command", {"topic", "type", "time_from_start", "max_step"})
+    _known(d.get("joint_states"), "joint_states", {"topic", "stamp_source", "stamp_bound"})
+    _known(d.get("sensation"), "sensation", {"topic", "type", "size", "no_return", "stamp_source", "latency",
+                                             "invalid_rays", "buffer_mb"})
+    _known(d.get("settle"), "settle", {"position_tolerance", "velocity_threshold", "settle_time", "timeout",
+                                       "sensation_timeout", "silent_warning"})
+    _known(d.get("ground_truth"), "ground_truth", {"topic", "dims", "held_out", "stamp_source"})
+    _known(d.get("clock"), "clock", {"max_skew", "latency_drift"})
     joints = _get(d, "joints", "")
     names = _get(joints, "names", "joints")
     if (not isinstance(names, list) or not names or not all(isinstance(n, str) and n for n in names)
@@ -144,11 +236,33 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
     for i in range(n):
         if not low[i] < high[i]:
             raise RobotConfigError(f"joints.high[{i}]", float(high[i]), f"must exceed joints.low[{i}]={low[i]}")
+    if "max_velocity" not in joints:
+        raise RobotConfigError("joints.max_velocity", None, "is required: the fastest each joint may move (rad/s, "
+                               "one number or one per joint); start at 10-20 % of the arm's datasheet limits")
+    max_velocity = _positive_vector("joints.max_velocity", joints["max_velocity"], n)
+    max_acceleration = None
+    if joints.get("max_acceleration") is not None:
+        max_acceleration = _positive_vector("joints.max_acceleration", joints["max_acceleration"], n)
+    cont = joints.get("continuous", [])
+    if not isinstance(cont, list) or not all(isinstance(c, str) for c in cont):
+        raise RobotConfigError("joints.continuous", cont, "must be a list of joint names (joints without limits)")
+    for c in cont:
+        if c not in names:
+            raise RobotConfigError("joints.continuous", c, f"is not in joints.names {names}")
+    continuous = tuple(nm in cont for nm in names)
     cmd = _get(d, "command", "")
     command_type = _choice("command.type", _get(cmd, "type", "command", "trajectory"), tuple(COMMAND_TYPES))
     time_from_start = _number("command.time_from_start", _get(cmd, "time_from_start", "command", 1.0), nonneg=True)
     command_topic = _topic("command.topic", _get(cmd, "topic", "command"))
+    max_step = None
+    if cmd.get("max_step") is not None:
+        max_step = _positive_vector("command.max_step", cmd["max_step"], n)
+    elif command_type == "forward":
+        raise RobotConfigError("command.max_step", None, "is required with command.type=forward: a forward "
+                               "controller jumps to each target, so every step must be small")
     js = _get(d, "joint_states", "", {"topic": "/joint_states"})
+    js_source = _choice("joint_states.stamp_source", js.get("stamp_source", "header"), STAMP_SOURCES)
+    js_bound = _number("joint_states.stamp_bound", js.get("stamp_bound", 0.005), nonneg=True)
     sens = _get(d, "sensation", "")
     stype = _choice("sensation.type", _get(sens, "type", "sensation", "LaserScan"), tuple(SENSATION_TYPES))
     size = _int("sensation.size", _get(sens, "size", "sensation"))
@@ -157,29 +271,37 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
     no_return = _get(sens, "no_return", "sensation", None)
     if no_return is not None:
         no_return = _number("sensation.no_return", no_return, nonneg=True)
+    s_source = _choice("sensation.stamp_source", sens.get("stamp_source", "header"), STAMP_SOURCES)
+    s_latency = _number("sensation.latency", sens.get("latency", 0.0), nonneg=True)
+    rays = sens.get("invalid_rays", {}) or {}
+    _known(rays, "sensation.invalid_rays", set(RAY_POLICIES))
+    invalid_rays = {k: _choice(f"sensation.invalid_rays.{k}", rays.get(k, RAY_DEFAULTS[k]), RAY_POLICIES[k])
+                    for k in RAY_POLICIES}
+    buffer_mb = _number("sensation.buffer_mb", sens.get("buffer_mb", 256), positive=True)
     st = _get(d, "settle", "", {})
     tol = _vector("settle.position_tolerance", _get(st, "position_tolerance", "settle", 0.01), n)
     if np.any(tol <= 0):
         raise RobotConfigError("settle.position_tolerance", tol.tolist(), "must be positive")
+    vthr = _positive_vector("settle.velocity_threshold", _get(st, "velocity_threshold", "settle", 0.05), n)
     gt = _get(d, "ground_truth", "", None)
     ground_truth = None
     if gt is not None:
         ground_truth = GroundTruthConfig(
             topic=_topic("ground_truth.topic", _get(gt, "topic", "ground_truth")),
             dims=_int("ground_truth.dims", _get(gt, "dims", "ground_truth", 2), 2),
-            held_out=_int("ground_truth.held_out", _get(gt, "held_out", "ground_truth", 200), 2))
+            held_out=_int("ground_truth.held_out", _get(gt, "held_out", "ground_truth", 200), 2),
+            stamp_source=_choice("ground_truth.stamp_source", gt.get("stamp_source", "header"), STAMP_SOURCES))
         if ground_truth.dims > 3:
             raise RobotConfigError("ground_truth.dims", ground_truth.dims, "must be 2 (x, y) or 3 (x, y, z)")
     probe = _get(d, "probe", "", {})
-    return RobotConfig(
+    clock = d.get("clock") or {}
+    cfg = RobotConfig(
         name=str(_get(d, "name", "", "robot")), joint_names=tuple(names), low=low, high=high,
         command_topic=command_topic, command_type=command_type, time_from_start=time_from_start,
         joint_state_topic=_topic("joint_states.topic", _get(js, "topic", "joint_states", "/joint_states")),
         sensation_topic=_topic("sensation.topic", _get(sens, "topic", "sensation")),
         sensation_type=stype, sensation_size=size, no_return=no_return,
-        position_tolerance=tol,
-        velocity_threshold=_number("settle.velocity_threshold", _get(st, "velocity_threshold", "settle", 0.05),
-                                   positive=True),
+        position_tolerance=tol, velocity_threshold=vthr,
         settle_time=_number("settle.settle_time", _get(st, "settle_time", "settle", 0.1), nonneg=True),
         settle_timeout=_number("settle.timeout", _get(st, "timeout", "settle", 5.0), positive=True),
         sensation_timeout=_number("settle.sensation_timeout", _get(st, "sensation_timeout", "settle", 1.0),
@@ -188,7 +310,22 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
         motor_state=_choice("motor_state", d.get("motor_state", "command"), MOTOR_STATES),
         probe_per_joint=_int("probe.per_joint", _get(probe, "per_joint", "probe", 8)),
         transitions_per_message=_int("transitions_per_message", d.get("transitions_per_message", 100)),
-        ground_truth=ground_truth, source=source, raw=dict(d))
+        ground_truth=ground_truth, source=source, raw=dict(d),
+        max_velocity=max_velocity, max_acceleration=max_acceleration, max_step=max_step, continuous=continuous,
+        joint_stamp_source=js_source, joint_stamp_bound=js_bound, sensation_stamp_source=s_source,
+        sensation_latency=s_latency, invalid_rays=invalid_rays, sensation_buffer_bytes=int(buffer_mb * (1 << 20)),
+        max_skew=_number("clock.max_skew", clock.get("max_skew", 0.25), positive=True),
+        latency_drift=_number("clock.latency_drift", clock.get("latency_drift", 0.1), positive=True),
+        transitions_max_bytes=_int("transitions_max_bytes", d.get("transitions_max_bytes", 8 << 20), 1024))
+    longest, j = cfg.longest_move()
+    if cfg.settle_timeout < longest + cfg.settle_time:
+        raise RobotConfigError(
+            "settle.timeout", cfg.settle_timeout,
+            f"is shorter than the longest move ({longest:.3g} s for {names[j]} at joints.max_velocity / "
+            f"max_acceleration, over {'command.max_step' if max_step is not None else 'its whole box'}) plus "
+            f"settle.settle_time {cfg.settle_time:g} s: every long move would time out and the next command would "
+            f"interrupt the arm; raise settle.timeout (2x the move is a safe margin) or set command.max_step")
+    return cfg
 
 
 def load_robot_config(path: str | Path) -> RobotConfig:

@@ -5,39 +5,73 @@ it plain values (joint names, positions, header stamps, arrival times) and take 
 
 Semantics, the same as the simulator's (:mod:`sm_sim.exploration`):
 
-* every motor command the arm receives is one *sample*: the arm moves to it and *settles*
-  (every configured joint within ``position_tolerance`` of the target and slower than
-  ``velocity_threshold``, held for ``settle_time`` of joint-state header stamps), then the
-  first sensation *stamped* at or after the settling stamp is its sensation (header stamps,
-  never arrival order). With a ground-truth source, the first position stamped after settling
-  too. A sample that does not settle within ``settle_timeout`` (arrival clock) or gets no
-  sensation within ``sensation_timeout`` after settling fails, and the reason is counted;
+* every motor command the arm receives is one *sample*: the arm moves to it and *settles*: every
+  configured joint within ``position_tolerance`` of the target (the shortest angle for a
+  ``continuous`` joint) for a hold window of ``settle_time`` of joint-state stamps, and still over
+  that window: the mean of the reported velocities, or where a joint reports none (absent or
+  non-finite, as joint_state_broadcaster sends on position-only hardware) the least-squares slope
+  of its positions over the window, below its ``velocity_threshold``. One noisy sample does not
+  reset the hold. Then the first sensation *stamped* at or after the settling stamp, and *arrived*
+  after the command was sent, is its sensation; a sensation is used at most once. With a ground-
+  truth source, the first position taken the same way. A sample that does not settle within
+  ``settle_timeout`` (arrival clock) or gets no sensation within ``sensation_timeout`` after
+  settling fails, and the reason is counted;
 * commands 2k and 2k+1 form transition k; a pair with a failed half is discarded and counted
   by the reason of its (first) failed half, never replaced or guessed;
-* joint states and sensations that cannot be used (a configured joint missing, NaN, wrong
-  size, stamps going backwards) are rejected and counted by reason; they change nothing else.
+* joint states may be split over several messages: the joints are merged when their stamps lie
+  within ``joint_stamp_bound``; a message whose joints are never completed is ``joint_missing``;
+* joint states and sensations that cannot be used (a configured joint missing, NaN, wrong size,
+  stamps going backwards, zero stamps) are rejected and counted by reason; they change nothing else.
 
 Clocks: ``arrival_ns`` (the bridge's receive time, or a bag's log time) drives the timeouts;
-header ``stamp_ns`` values decide settling and which sensation belongs to a sample.
+stamps (``header`` stamps, or the arrival time for a stream with ``stamp_source: arrival``) decide
+settling and which sensation belongs to a sample. Each stream's latency (arrival minus stamp) is
+watched: when the sensation's and the joint states' differ by more than ``max_skew`` their clocks
+disagree, and a sample fails as ``clock_skew`` instead of pairing a reading from another pose; a
+latency that drifts by more than ``latency_drift`` gives a warning (:attr:`Pairer.warnings`).
+
+Memory: sensations are buffered only while a sample can still use them (arrived after its command,
+stamped after its last unsettled joint state), within ``sensation_buffer_bytes``; an image stays
+as its raw bytes (:class:`RawImage`) and is decoded only when it is paired.
 """
 from __future__ import annotations
 
 import collections
+import math
 from collections import Counter
-from dataclasses import dataclass, field
-from typing import Optional, Sequence
+from dataclasses import dataclass
+from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from .config import RobotConfig
+from .config import RAY_DEFAULTS, RobotConfig
 
 # Why a sample (one command) failed; a discarded pair is counted under its failed half's reason.
-SAMPLE_FAILURES = ("timeout", "joint_missing", "invalid_joint_state", "sensation_missing", "invalid_reading",
-                   "ground_truth_missing", "preempted")
+SAMPLE_FAILURES = ("timeout", "joint_missing", "invalid_joint_state", "zero_stamp", "clock_skew",
+                   "sensation_missing", "invalid_reading", "ground_truth_missing", "preempted")
 # Why an input message was rejected (it changes nothing else).
-MESSAGE_REJECTS = ("joint_missing", "invalid_joint_state", "stamp_backwards", "invalid_reading",
+MESSAGE_REJECTS = ("joint_missing", "invalid_joint_state", "stamp_backwards", "zero_stamp", "invalid_reading",
                    "invalid_ground_truth")
 SENSATION_BUFFER = 512
+LATENCY_WINDOW_NS = 1_000_000_000
+# What to do about a run whose samples all fail, by the reason (see :meth:`Pairer.diagnosis`).
+FIXES = {
+    "timeout": "the arm never settled within settle.timeout: check that the controller moves on the command "
+               "topic, and that settle.position_tolerance and settle.velocity_threshold suit its encoders",
+    "joint_missing": "the joint states do not name every joint of joints.names (or split messages do not meet "
+                     "within joint_states.stamp_bound): compare joints.names with the names the driver publishes",
+    "invalid_joint_state": "the joint states carry NaN positions or mismatched arrays: check the arm's driver",
+    "zero_stamp": "a stream has zero header stamps (its driver does not stamp): set stamp_source: arrival "
+                  "for it (joint_states, sensation or ground_truth)",
+    "clock_skew": "the sensor's clock and the joint states' disagree by more than clock.max_skew: synchronise "
+                  "the machines' clocks (chrony, PTP) or set sensation.stamp_source: arrival",
+    "sensation_missing": "no sensation stamped after settling arrived within settle.sensation_timeout: check the "
+                         "sensor's topic and rate, and whether its clock runs behind the joint states'",
+    "invalid_reading": "the readings are unusable (NaN or out-of-range rays, wrong size or encoding): check "
+                       "sensation.size, or set sensation.invalid_rays",
+    "ground_truth_missing": "no ground-truth position stamped after settling: check ground_truth.topic",
+    "preempted": "a new command came before the arm settled: is another node commanding the arm?",
+}
 
 
 @dataclass
@@ -51,6 +85,7 @@ class Sample:
     settled_stamp_ns: Optional[int] = None
     sensation_stamp_ns: Optional[int] = None
     failure: Optional[str] = None
+    detail: str = ""                 # what was seen, for a failed sample
 
     @property
     def ok(self) -> bool:
@@ -68,24 +103,92 @@ class PairedTransition:
     index: int = 0                   # transition k: commands 2k and 2k+1
 
 
+class RawImage:
+    """A sensor_msgs/Image kept as its bytes (uint8) until it is paired: a 640x480 RGB frame is
+    0.9 MB here and 3.7 MB decoded, and most frames are never used."""
+
+    __slots__ = ("height", "width", "encoding", "step", "data", "is_bigendian")
+
+    def __init__(self, height: int, width: int, encoding: str, step: int, data, is_bigendian: int = 0) -> None:
+        self.height, self.width, self.encoding, self.step = int(height), int(width), str(encoding), int(step)
+        self.data = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data
+        self.is_bigendian = int(is_bigendian)
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.data.nbytes)
+
+    def decode(self) -> np.ndarray:
+        """The float32 RGB sensation in [0, 1]; ValueError naming the field when it cannot be."""
+        return image_sensation(self.height, self.width, self.encoding, self.step, self.data, self.is_bigendian)
+
+
+SensationValue = Union[np.ndarray, RawImage, None]
+
+
 @dataclass
 class _Stamped:
     stamp_ns: int
-    values: Optional[np.ndarray]     # None: an invalid reading (its stamp still counts)
+    values: SensationValue           # None: an invalid reading (its stamp still counts)
+    nbytes: int = 0
 
 
-def clean_ranges(ranges: Sequence[float], range_max: float, no_return: Optional[float] = None) -> np.ndarray:
-    """LaserScan ranges as a sensation: +inf (no return, REP 117) becomes ``no_return`` (default the
-    scan's ``range_max``), -inf (too close) becomes 0; NaN stays NaN (an erroneous reading)."""
+class LatencyWatch:
+    """One stream's latency (arrival minus stamp): the minimum over the last second of arrivals
+    (transport jitter only adds), and its drift from the first such minimum."""
+
+    def __init__(self, window_ns: int = LATENCY_WINDOW_NS) -> None:
+        self.window = int(window_ns)
+        self._q: collections.deque = collections.deque()   # (arrival, latency), latencies increasing
+        self._first: Optional[int] = None
+        self.baseline: Optional[int] = None
+
+    def add(self, arrival_ns: int, stamp_ns: int) -> None:
+        lat = arrival_ns - stamp_ns
+        q = self._q
+        while q and q[-1][1] >= lat:
+            q.pop()
+        q.append((arrival_ns, lat))
+        while q[0][0] < arrival_ns - self.window:
+            q.popleft()
+        if self._first is None:
+            self._first = arrival_ns
+        elif self.baseline is None and arrival_ns - self._first >= self.window:
+            self.baseline = q[0][1]
+
+    @property
+    def latency_ns(self) -> Optional[int]:
+        return self._q[0][1] if self._q else None
+
+    def drift_ns(self) -> Optional[int]:
+        if self.baseline is None or not self._q:
+            return None
+        return self._q[0][1] - self.baseline
+
+
+def clean_ranges(ranges: Sequence[float], range_max: float, no_return: Optional[float] = None,
+                 range_min: float = 0.0, policy: Optional[dict] = None) -> np.ndarray:
+    """LaserScan ranges as a sensation. +inf (no return, REP 117) becomes ``no_return`` (default the
+    scan's ``range_max``), -inf (too close) becomes 0. NaN, finite values below ``range_min`` and
+    above ``range_max`` follow ``policy`` (``sensation.invalid_rays``): ``reject`` leaves NaN (the
+    reading is invalid), ``zero``, ``no_return``, ``min`` (range_min) or ``keep``."""
+    pol = {**RAY_DEFAULTS, **(policy or {})}
     r = np.asarray(ranges, dtype=np.float32).copy()
-    far = np.isposinf(r)
-    if far.any():
-        r[far] = np.float32(range_max if no_return is None else no_return)
+    far_value = np.float32(range_max if no_return is None else no_return)
+    nan = np.isnan(r)
+    below = np.isfinite(r) & (r < np.float32(range_min)) if range_min > 0 else np.zeros(r.shape, bool)
+    above = np.isfinite(r) & (r > np.float32(range_max)) if range_max > 0 else np.zeros(r.shape, bool)
+    r[np.isposinf(r)] = far_value
     r[np.isneginf(r)] = 0.0
+    for mask, action in ((nan, pol["nan"]), (below, pol["below_min"]), (above, pol["above_max"])):
+        if not mask.any() or action == "keep":
+            continue
+        r[mask] = {"reject": np.float32(np.nan), "zero": np.float32(0.0), "no_return": far_value,
+                   "min": np.float32(range_min)}[action]
     return r
 
 
-def image_sensation(height: int, width: int, encoding: str, step: int, data: bytes,
+def image_sensation(height: int, width: int, encoding: str, step: int, data,
                     is_bigendian: int = 0) -> np.ndarray:
     """A sensor_msgs/Image as a flat float32 RGB sensation in [0, 1] (rgb8, bgr8, mono8, 32FC3).
 
@@ -100,10 +203,10 @@ def image_sensation(height: int, width: int, encoding: str, step: int, data: byt
     row = width * channels[encoding] * item
     if step < row:
         raise ValueError(f"step={step}: a {encoding} row of width {width} needs {row} bytes")
-    raw = bytes(data)
-    if len(raw) != step * height:
-        raise ValueError(f"data={len(raw)} bytes: expected step*height = {step * height}")
-    rows = np.frombuffer(raw, dtype=np.uint8).reshape(height, step)[:, :row]
+    raw = data if isinstance(data, np.ndarray) else np.frombuffer(bytes(data), dtype=np.uint8)
+    if raw.size != step * height:
+        raise ValueError(f"data={raw.size} bytes: expected step*height = {step * height}")
+    rows = raw.reshape(height, step)[:, :row]
     if encoding == "32FC3":
         v = np.ascontiguousarray(rows).view(">f4" if is_bigendian else "<f4").astype(np.float32).reshape(-1)
     else:
@@ -113,17 +216,31 @@ def image_sensation(height: int, width: int, encoding: str, step: int, data: byt
     return np.ascontiguousarray(v, dtype=np.float32)
 
 
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
 class Pairer:
     """State machine: command -> moving -> settled -> sensed (-> ground truth) -> sample; two samples -> transition."""
 
     def __init__(self, config: RobotConfig) -> None:
         self.cfg = config
         self.names = tuple(config.joint_names)
+        n = len(self.names)
         self.tol = np.asarray(config.position_tolerance, dtype=np.float64)
+        self.vthr = np.broadcast_to(np.asarray(config.velocity_threshold, dtype=np.float64), (n,)).copy()
+        cont = tuple(config.continuous) or (False,) * n
+        self.continuous = np.array(cont, dtype=bool)
         self.settle_ns = int(round(config.settle_time * 1e9))
         self.settle_timeout_ns = int(round(config.settle_timeout * 1e9))
         self.sensation_timeout_ns = int(round(config.sensation_timeout * 1e9))
+        self.bound_ns = int(round(config.joint_stamp_bound * 1e9))
+        self.latency_ns = int(round(config.sensation_latency * 1e9))
+        self.max_skew_ns = int(round(config.max_skew * 1e9))
+        self.drift_ns = int(round(config.latency_drift * 1e9))
+        self.buffer_bytes = int(config.sensation_buffer_bytes)
         self.gt_dims = config.ground_truth.dims if config.ground_truth else 0
+        self.gt_arrival = bool(config.ground_truth and config.ground_truth.stamp_source == "arrival")
         self.now_ns = 0
         self.commands = 0                  # commands received
         self.samples_ok = 0
@@ -134,17 +251,29 @@ class Pairer:
         self.rejected: Counter[str] = Counter()      # per rejected message
         self.joint_states = 0
         self.sensations = 0
+        self.dropped_sensations = 0        # buffered, then dropped: the buffer's bound
+        self.consecutive_failures = 0      # samples failed since the last good one
+        self.recent_failures: Counter[str] = Counter()   # their reasons
+        self.last_failure: Optional[Sample] = None
         self.last_sensation_arrival_ns: Optional[int] = None
+        self.warnings: list[str] = []      # for the bridge's log (taken and cleared by it)
+        self.latency = {"joint_states": LatencyWatch(), "sensation": LatencyWatch(), "ground_truth": LatencyWatch()}
+        self.pose: Optional[np.ndarray] = None       # the latest merged joint positions (config order)
         self._sample: Optional[Sample] = None
         self._phase = "idle"               # idle | moving | waiting
         self._command_arrival = 0
         self._settled_arrival = 0
-        self._hold_start: Optional[int] = None
-        self._hold: list[np.ndarray] = []
+        self._win: collections.deque = collections.deque()   # hold window: (stamp, error, velocity)
+        self._not_before = 0               # stamp of the last joint state outside the hold
         self._last_issue: Optional[str] = None   # a rejection seen while moving (names a timeout)
-        self._prev_js: Optional[tuple[int, np.ndarray]] = None
-        self._js_stamp: Optional[int] = None
-        self._sens: collections.deque[_Stamped] = collections.deque(maxlen=SENSATION_BUFFER)
+        self._wait_issue: Optional[str] = None   # one seen while waiting for a sensation
+        self._closest: Optional[tuple[float, np.ndarray, Optional[np.ndarray]]] = None
+        self._jstamp = np.full(n, -1, dtype=np.int64)   # per joint: stamp, position, velocity
+        self._jpos = np.zeros(n)
+        self._jvel = np.full(n, np.nan)
+        self._pending: collections.deque = collections.deque()   # incomplete split messages: [stamp, missing]
+        self._sens: collections.deque[_Stamped] = collections.deque()
+        self._sens_bytes = 0
         self._gt: collections.deque[_Stamped] = collections.deque(maxlen=SENSATION_BUFFER)
         self._sens_stamp: Optional[int] = None
         self._gt_stamp: Optional[int] = None
@@ -166,15 +295,40 @@ class Pairer:
     def busy(self) -> bool:
         return self._phase != "idle"
 
+    @property
+    def buffered_bytes(self) -> int:
+        return self._sens_bytes
+
     def counters(self) -> dict[str, int]:
         out = {"commands": self.commands, "samples_done": self.samples_done, "samples_ok": self.samples_ok,
                "attempted": self.attempted, "valid": self.valid, "discarded": self.discarded,
                "joint_states": self.joint_states, "sensations": self.sensations,
-               "rejected_messages": sum(self.rejected.values())}
+               "rejected_messages": sum(self.rejected.values()), "consecutive_failures": self.consecutive_failures,
+               "dropped_sensations": self.dropped_sensations, "buffered_sensation_bytes": self._sens_bytes}
         out.update({f"failed.{k}": self.failures[k] for k in SAMPLE_FAILURES})
         out.update({f"discarded.{k}": self.discards[k] for k in SAMPLE_FAILURES})
         out.update({f"rejected.{k}": self.rejected[k] for k in MESSAGE_REJECTS})
         return out
+
+    def skew_ns(self, stream: str = "sensation") -> Optional[int]:
+        """How much later a stream's stamps are than the joint states' clock would put them (ns;
+        positive: its clock runs behind), from the two latencies; None until both are known."""
+        a, b = self.latency[stream].latency_ns, self.latency["joint_states"].latency_ns
+        return None if a is None or b is None else a - b
+
+    def diagnosis(self) -> str:
+        """Why the recent samples failed, what was seen, and what to change: for a run that stops."""
+        if not self.recent_failures:
+            return "no sample has failed"
+        reason, count = self.recent_failures.most_common(1)[0]
+        seen = {k: v for k, v in self.rejected.items() if v}
+        parts = [f"{self.consecutive_failures} samples in a row failed, {count} of them as {reason}"]
+        if self.last_failure is not None and self.last_failure.detail:
+            parts.append(self.last_failure.detail)
+        if seen:
+            parts.append("rejected messages: " + ", ".join(f"{k} {v}" for k, v in sorted(seen.items())))
+        parts.append(f"joint states {self.joint_states}, sensations {self.sensations}")
+        return "; ".join(parts) + ". Fix: " + FIXES.get(reason, "see README, 'Connect your arm'")
 
     def pop_transitions(self) -> list[PairedTransition]:
         out, self._out = self._out, []
@@ -191,172 +345,378 @@ class Pairer:
             raise ValueError(f"command={t.tolist()}: expected {len(self.names)} finite joint positions")
         self._clock(arrival_ns)
         if self._phase != "idle":
-            self._fail("preempted")
+            self._fail("preempted", "a new command arrived before this one settled")
         self._sample = Sample(index=self.commands, target=t)
         self.commands += 1
         self._phase = "moving"
         self._command_arrival = self.now_ns
-        self._hold_start, self._hold, self._last_issue = None, [], None
+        self._win.clear()
+        self._last_issue = self._wait_issue = None
+        self._closest = None
+        self._not_before = 0
+        # whatever arrived before the command cannot be this command's sensation
+        self._sens.clear()
+        self._sens_bytes = 0
+        self._gt.clear()
 
     def joint_state(self, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float],
                     stamp_ns: int, arrival_ns: int) -> Optional[str]:
-        """One JointState, any joint order, extra joints ignored. Returns the rejection reason or None."""
+        """One JointState, any joint order, extra joints ignored, the configured joints possibly
+        split over several messages. Returns the reason of a rejection it counted, or None."""
         self._clock(arrival_ns)
         self.joint_states += 1
-        reason = self._joint_state(list(names), positions, velocities, int(stamp_ns))
+        before = sum(self.rejected.values())
+        stamp = self.now_ns if self.cfg.joint_stamp_source == "arrival" else int(stamp_ns)
+        reason = self._joint_state(list(names), positions, velocities, stamp, int(stamp_ns))
         if reason is not None:
             self.rejected[reason] += 1
-            if self._phase == "moving" and reason in ("joint_missing", "invalid_joint_state"):
+            if self._phase == "moving" and reason in ("joint_missing", "invalid_joint_state", "zero_stamp"):
                 self._last_issue = reason
+        elif sum(self.rejected.values()) > before:
+            reason = "joint_missing"     # an older split message that was never completed
         self.tick(self.now_ns)
         return reason
 
-    def _joint_state(self, names: list, positions, velocities, stamp: int) -> Optional[str]:
+    def _expire_pending(self, stamp: int, present: set) -> None:
+        """Split messages: complete the pending ones this message fills in, count the hopeless."""
+        keep = collections.deque()
+        for item in self._pending:
+            if stamp - item[0] > self.bound_ns:
+                self.rejected["joint_missing"] += 1
+                if self._phase == "moving":
+                    self._last_issue = "joint_missing"
+                continue
+            item[1] -= present
+            if item[1]:
+                keep.append(item)
+        self._pending = keep
+
+    def _joint_state(self, names: list, positions, velocities, stamp: int, header_stamp: int) -> Optional[str]:
         pos_all = np.asarray(positions, dtype=np.float64).reshape(-1)
         if len(names) != pos_all.size:
             return "invalid_joint_state"
-        index = {n: i for i, n in enumerate(names)}
-        try:
-            idx = [index[n] for n in self.names]
-        except KeyError:
+        if self.cfg.joint_stamp_source == "header" and header_stamp == 0:
+            return "zero_stamp"
+        index = {nm: i for i, nm in enumerate(names)}
+        present = [j for j, nm in enumerate(self.names) if nm in index]
+        if not present:
             return "joint_missing"
-        pos = pos_all[idx]
+        src = [index[self.names[j]] for j in present]
+        pos = pos_all[src]
         if not np.all(np.isfinite(pos)):
             return "invalid_joint_state"
-        if self._js_stamp is not None and stamp < self._js_stamp:
+        if np.any(self._jstamp[present] > stamp):
             return "stamp_backwards"
         vel_all = np.asarray(velocities, dtype=np.float64).reshape(-1)
-        vel = None
-        if vel_all.size == pos_all.size:
-            vel = vel_all[idx]
-            if not np.all(np.isfinite(vel)):
-                return "invalid_joint_state"
-        elif self._prev_js is not None and stamp > self._prev_js[0]:
-            vel = (pos - self._prev_js[1]) / ((stamp - self._prev_js[0]) * 1e-9)
-        self._js_stamp = stamp
-        self._prev_js = (stamp, pos)
-        if self._phase != "moving":
+        vel = vel_all[src] if vel_all.size == pos_all.size else np.full(len(present), np.nan)
+        self.latency["joint_states"].add(self.now_ns, stamp)
+        self._check_drift("joint_states")
+        self._expire_pending(stamp, {self.names[j] for j in present})
+        self._jstamp[present] = stamp
+        self._jpos[present] = pos
+        self._jvel[present] = vel                  # non-finite: no velocity for that joint
+        if np.any(stamp - self._jstamp > self.bound_ns):   # never seen (-1) or too old: not complete yet
+            missing = {self.names[j] for j in np.flatnonzero(stamp - self._jstamp > self.bound_ns)}
+            self._pending.append([stamp, missing])
             return None
-        target = self._sample.target
-        still = vel is not None and bool(np.all(np.abs(vel) <= self.cfg.velocity_threshold))
-        if bool(np.all(np.abs(pos - target) <= self.tol)) and still:
-            if self._hold_start is None:
-                self._hold_start = stamp
-                self._hold = []
-            self._hold.append(pos)
-            if stamp - self._hold_start >= self.settle_ns:
-                self._settle(stamp)
-        else:
-            self._hold_start, self._hold = None, []
+        self._observe(stamp, self._jpos.copy(), self._jvel.copy())
         return None
+
+    def _observe(self, stamp: int, pos: np.ndarray, vel: np.ndarray) -> None:
+        self.pose = pos
+        if self._phase != "moving":
+            return
+        err = pos - self._sample.target
+        if self.continuous.any():
+            err = np.where(self.continuous, _wrap(err), err)
+        ratio = float(np.max(np.abs(err) / self.tol))
+        if ratio > 1.0:
+            self._win.clear()
+            self._not_before = stamp
+            self._note(ratio, err, None)
+            return
+        win = self._win
+        win.append((stamp, err, vel))
+        while len(win) > 2 and win[-1][0] - win[1][0] >= self.settle_ns:
+            win.popleft()
+        if win[-1][0] - win[0][0] < self.settle_ns:
+            return
+        speed = self._window_speed()
+        if speed is not None and bool(np.all(speed <= self.vthr)):
+            self._settle(stamp)
+            return
+        self._note(ratio, err, speed)
+
+    def _note(self, ratio: float, err: np.ndarray, speed: Optional[np.ndarray]) -> None:
+        """Keep the closest the arm came to settling, to name it when the sample times out."""
+        key = (ratio if ratio > 1.0 else 0.0, float(np.max(speed / self.vthr)) if speed is not None else math.inf)
+        if self._closest is None or key < self._closest[0]:
+            self._closest = (key, err, speed)
+
+    def _window_speed(self) -> Optional[np.ndarray]:
+        """Per joint |velocity| over the hold window: the mean reported velocity, or where the
+        latest sample reports none, the least-squares slope of the positions (None: not known yet)."""
+        win = self._win
+        vel = np.stack([w[2] for w in win])
+        ok = np.isfinite(vel)
+        count = ok.sum(axis=0)
+        speed = np.abs(np.where(ok, vel, 0.0).sum(axis=0) / np.maximum(count, 1))
+        need = ~np.isfinite(vel[-1])
+        if need.any():
+            if len(win) < 2:
+                return None
+            t = np.array([w[0] for w in win], dtype=np.float64) * 1e-9
+            t -= t.mean()
+            denom = float(np.dot(t, t))
+            if denom <= 0:
+                return None
+            e = np.stack([w[1] for w in win])[:, need]
+            speed[need] = np.abs(t @ (e - e.mean(axis=0)) / denom)
+        return speed
 
     def _settle(self, stamp: int) -> None:
         s = self._sample
         s.settled_stamp_ns = stamp
-        s.motor = (s.target.copy() if self.cfg.motor_state == "command"
-                   else np.mean(np.stack(self._hold), axis=0))
+        if self.cfg.motor_state == "command":
+            s.motor = s.target.copy()
+        else:
+            s.motor = s.target + np.mean(np.stack([w[1] for w in self._win]), axis=0)
         self._phase = "waiting"
         self._settled_arrival = self.now_ns
+        self._win.clear()
+        # a sensation stamped before settling is never this sample's: drop it now
+        while self._sens and self._sens[0].stamp_ns < stamp:
+            self._drop_first()
+        while self._gt and self._gt[0].stamp_ns < stamp:
+            self._gt.popleft()
         self._try_complete()
 
-    def sensation(self, values: Optional[np.ndarray], stamp_ns: int, arrival_ns: int) -> Optional[str]:
-        """One sensation (already decoded to float32; None when it could not be decoded).
-        Returns the rejection reason or None. An invalid reading keeps its stamp: when it is the
-        first after settling, the sample fails (the next one is not taken instead)."""
+    def _drop_first(self) -> None:
+        item = self._sens.popleft()
+        self._sens_bytes -= item.nbytes
+
+    def sensation(self, values: SensationValue, stamp_ns: int, arrival_ns: int) -> Optional[str]:
+        """One sensation: float32 values, a :class:`RawImage` (decoded when paired), or None when it
+        could not be decoded. Returns the rejection reason or None. An invalid reading keeps its
+        stamp: when it is the first after settling, the sample fails (the next one is not taken)."""
         self._clock(arrival_ns)
         self.sensations += 1
         self.last_sensation_arrival_ns = self.now_ns
-        stamp = int(stamp_ns)
+        arrival = self.cfg.sensation_stamp_source == "arrival"
+        if not arrival and int(stamp_ns) == 0:
+            self.rejected["zero_stamp"] += 1
+            if self._phase == "waiting":
+                self._wait_issue = "zero_stamp"
+            self.tick(self.now_ns)
+            return "zero_stamp"
+        stamp = self.now_ns if arrival else int(stamp_ns) - self.latency_ns
         if self._sens_stamp is not None and stamp < self._sens_stamp:
             self.rejected["stamp_backwards"] += 1
             self.tick(self.now_ns)
             return "stamp_backwards"
         self._sens_stamp = stamp
+        self.latency["sensation"].add(self.now_ns, stamp)
+        self._check_drift("sensation")
         reason = None
-        v = None if values is None else np.asarray(values, dtype=np.float32).reshape(-1)
-        if v is None or v.size != self.cfg.sensation_size or not np.all(np.isfinite(v)):
+        v: SensationValue = values
+        if v is not None and not isinstance(v, RawImage):
+            v = np.asarray(v, dtype=np.float32).reshape(-1)
+            if v.size != self.cfg.sensation_size or not np.all(np.isfinite(v)):
+                v = None
+        if v is None:
             reason = "invalid_reading"
             self.rejected[reason] += 1
-            v = None
-        self._sens.append(_Stamped(stamp, v))
+        if self._wanted(stamp):
+            nbytes = v.nbytes if v is not None else 0
+            self._sens.append(_Stamped(stamp, v, nbytes))
+            self._sens_bytes += nbytes
+            while len(self._sens) > SENSATION_BUFFER or (self._sens_bytes > self.buffer_bytes and len(self._sens) > 1):
+                self._drop_first()
+                self.dropped_sensations += 1
         self._try_complete()
         self.tick(self.now_ns)
         return reason
 
+    def _wanted(self, stamp: int) -> bool:
+        """Could a reading stamped ``stamp`` be the current sample's? (Else it is not kept.)"""
+        if self._phase == "moving":
+            return stamp >= self._not_before
+        if self._phase == "waiting":
+            return stamp >= self._sample.settled_stamp_ns
+        return False
+
     def ground_truth(self, point: Optional[Sequence[float]], stamp_ns: int, arrival_ns: int) -> Optional[str]:
         """The sensor's true position (for evaluation only), paired like a sensation."""
         self._clock(arrival_ns)
-        stamp = int(stamp_ns)
+        if not self.gt_arrival and int(stamp_ns) == 0:
+            self.rejected["zero_stamp"] += 1
+            return "zero_stamp"
+        stamp = self.now_ns if self.gt_arrival else int(stamp_ns)
         if self._gt_stamp is not None and stamp < self._gt_stamp:
             self.rejected["stamp_backwards"] += 1
             return "stamp_backwards"
         self._gt_stamp = stamp
+        self.latency["ground_truth"].add(self.now_ns, stamp)
         reason = None
         p = None if point is None else np.asarray(point, dtype=np.float64).reshape(-1)[: self.gt_dims]
         if p is None or p.size != self.gt_dims or not np.all(np.isfinite(p)):
             reason = "invalid_ground_truth"
             self.rejected[reason] += 1
             p = None
-        self._gt.append(_Stamped(stamp, p))
+        if self._wanted(stamp):
+            self._gt.append(_Stamped(stamp, p))
         self._try_complete()
         self.tick(self.now_ns)
         return reason
+
+    def _check_drift(self, stream: str) -> None:
+        w = self.latency[stream]
+        d = w.drift_ns()
+        if d is not None and abs(d) > self.drift_ns:
+            self.warnings.append(f"{stream} latency (arrival - stamp) drifted by {d * 1e-9:+.3f} s to "
+                                 f"{w.latency_ns * 1e-9:.3f} s: a clock is stepping or drifting "
+                                 f"(clock.latency_drift={self.cfg.latency_drift:g} s)")
+            w.baseline = w.latency_ns
+
+    def _skewed(self, stream: str) -> str:
+        """'' when the stream's clock agrees with the joint states' within max_skew, else why not."""
+        skew = self.skew_ns(stream)
+        if skew is None or abs(skew) <= self.max_skew_ns:
+            return ""
+        return (f"the {stream} stamps are {abs(skew) * 1e-9:.3f} s {'behind' if skew > 0 else 'ahead of'} the joint "
+                f"states' (latency arrival - stamp: {stream} {self.latency[stream].latency_ns * 1e-9:.3f} s, joint "
+                f"states {self.latency['joint_states'].latency_ns * 1e-9:.3f} s; clock.max_skew="
+                f"{self.cfg.max_skew:g} s)")
 
     def tick(self, arrival_ns: int) -> None:
         """Advance the arrival clock: discard a sample that has waited too long."""
         self._clock(arrival_ns)
         if self._phase == "moving" and self.now_ns - self._command_arrival > self.settle_timeout_ns:
-            self._fail(self._last_issue or "timeout")
+            self._fail(self._last_issue or "timeout", self._moving_detail())
         elif self._phase == "waiting" and self.now_ns - self._settled_arrival > self.sensation_timeout_ns:
-            s = self._sample
-            self._fail("sensation_missing" if s.sensation is None else "ground_truth_missing")
+            self._fail_waiting()
+
+    def _moving_detail(self) -> str:
+        c = self._closest
+        if c is None:
+            return (f"no usable joint state within settle.timeout={self.cfg.settle_timeout:g} s "
+                    f"(last rejection: {self._last_issue or 'none'})")
+        _, err, speed = c
+        j = int(np.argmax(np.abs(err) / self.tol))
+        text = (f"closest approach: {self.names[j]} {abs(err[j]):.4g} rad from the target "
+                f"(settle.position_tolerance {self.tol[j]:g})")
+        if speed is not None:
+            k = int(np.nanargmax(speed / self.vthr))
+            text += (f", still moving at {speed[k]:.4g} rad/s ({self.names[k]}; settle.velocity_threshold "
+                     f"{self.vthr[k]:g}) over the hold window")
+        return text
+
+    def _fail_waiting(self) -> None:
+        s = self._sample
+        stream = "sensation" if s.sensation is None else "ground_truth"
+        skew = self._skewed(stream)
+        if skew:
+            self._fail("clock_skew", skew)
+        elif self._wait_issue:
+            self._fail(self._wait_issue, f"the {stream} has zero header stamps")
+        else:
+            self._fail("sensation_missing" if s.sensation is None else "ground_truth_missing",
+                       f"none stamped after settling arrived within settle.sensation_timeout="
+                       f"{self.cfg.sensation_timeout:g} s")
 
     def end(self) -> None:
         """End of input (shutdown, end of a bag): a sample still in progress fails as a timeout."""
-        if self._phase != "idle":
-            self._fail(self._last_issue or "timeout" if self._phase == "moving" else
-                       ("sensation_missing" if self._sample.sensation is None else "ground_truth_missing"))
+        for _ in self._pending:
+            self.rejected["joint_missing"] += 1
+        self._pending.clear()
+        if self._phase == "moving":
+            self._fail(self._last_issue or "timeout", self._moving_detail())
+        elif self._phase == "waiting":
+            self._fail_waiting()
 
     # ------------------------------------------------------------------ completion
-    @staticmethod
-    def _first_after(buf: collections.deque, stamp: int) -> Optional[_Stamped]:
-        for item in buf:
-            if item.stamp_ns >= stamp:
-                return item
-        return None
+    def _take(self, buf: collections.deque, stamp: int) -> Optional[_Stamped]:
+        """The first reading stamped at or after ``stamp`` (never one used before: taken out, with
+        everything before it)."""
+        while buf and buf[0].stamp_ns < stamp:
+            if buf is self._sens:
+                self._drop_first()
+            else:
+                buf.popleft()
+        if not buf:
+            return None
+        if buf is self._sens:
+            item = buf[0]
+            self._drop_first()
+            return item
+        return buf.popleft()
 
     def _try_complete(self) -> None:
         if self._phase != "waiting":
             return
         s = self._sample
         if s.sensation is None:
-            hit = self._first_after(self._sens, s.settled_stamp_ns)
+            if not self._sens:
+                return
+            skew = self._skewed("sensation")
+            if skew:
+                self._fail("clock_skew", skew)
+                return
+            hit = self._take(self._sens, s.settled_stamp_ns)
             if hit is None:
                 return
-            if hit.values is None:
-                self._fail("invalid_reading")
+            values = hit.values
+            if isinstance(values, RawImage):
+                try:
+                    values = values.decode()
+                except ValueError as exc:
+                    self.rejected["invalid_reading"] += 1
+                    self._fail("invalid_reading", str(exc))
+                    return
+                if values.size != self.cfg.sensation_size or not np.all(np.isfinite(values)):
+                    self.rejected["invalid_reading"] += 1
+                    self._fail("invalid_reading", f"image of {values.size} values: sensation.size="
+                                                  f"{self.cfg.sensation_size}")
+                    return
+            if values is None:
+                self._fail("invalid_reading", "the first reading after settling was invalid")
                 return
-            s.sensation, s.sensation_stamp_ns = hit.values, hit.stamp_ns
+            s.sensation, s.sensation_stamp_ns = values, hit.stamp_ns
         if self.gt_dims and s.ground_truth is None:
-            hit = self._first_after(self._gt, s.settled_stamp_ns)
+            if not self._gt:
+                return
+            skew = self._skewed("ground_truth")
+            if skew:
+                self._fail("clock_skew", skew)
+                return
+            hit = self._take(self._gt, s.settled_stamp_ns)
             if hit is None:
                 return
             if hit.values is None:
-                self._fail("ground_truth_missing")
+                self._fail("ground_truth_missing", "the first position after settling was invalid")
                 return
             s.ground_truth = hit.values
         self.samples_ok += 1
+        self.consecutive_failures = 0
+        self.recent_failures.clear()
         self._finish()
 
-    def _fail(self, reason: str) -> None:
+    def _fail(self, reason: str, detail: str = "") -> None:
         self._sample.failure = reason
+        self._sample.detail = detail
         self.failures[reason] += 1
+        self.consecutive_failures += 1
+        self.recent_failures[reason] += 1
+        self.last_failure = self._sample
         self._finish()
 
     def _finish(self) -> None:
         s, self._sample = self._sample, None
         self._phase = "idle"
-        self._hold_start, self._hold = None, []
+        self._win.clear()
+        self._sens.clear()
+        self._sens_bytes = 0
+        self._gt.clear()
         self.finished.append(s)
         if s.index % 2 == 0:
             self._first_half = s
