@@ -31,7 +31,7 @@ sys.path.insert(0, str(REPO))
 
 CONFIG = """
 name: fake_arm
-joints: {names: [joint1, joint2, joint3], low: [-3.1, -3.1, -3.1], high: [3.1, 3.1, 3.1]}
+joints: {names: [joint1, joint2, joint3], low: [-3.1, -3.1, -3.1], high: [3.1, 3.1, 3.1], max_velocity: 10000.0}
 command: {topic: /arm_controller/joint_trajectory, type: trajectory, time_from_start: 0.001}
 sensation: {topic: /scan, type: LaserScan, size: 10}
 settle: {position_tolerance: 0.01, velocity_threshold: 0.05, settle_time: 0.001, timeout: 5.0, sensation_timeout: 2.0}
@@ -105,7 +105,7 @@ def bridge_run(transitions: int, tmp: Path) -> dict:
     # the contract topics (the launcher waits for the recorder on them) and the commands; not the 1 kHz raw streams
     recorded = json.dumps([t.name for t in topics.ALL_TOPICS] + ["/arm_controller/joint_trajectory"])
     t0 = time.monotonic()
-    out = subprocess.run([sys.executable, "-m", "sm_sim.nodes.launch", "--robot", str(cfg), "--run-dir", str(run_dir),
+    out = subprocess.run([sys.executable, "-m", "sm_learner.experiment.launch", "--robot", str(cfg), "--run-dir", str(run_dir),
                           "--nodes", "recorder,fake_arm,robot,explorer", "--transitions", str(transitions),
                           "--status-period", "10", "-p", "fake_arm.move_time=0.001",
                           "-p", f"fake_arm.joint_state_rate={RATE}", "-p", f"fake_arm.scan_rate={RATE}",

@@ -26,9 +26,9 @@ pytestmark = pytest.mark.integration
 NAMES = ["shoulder", "elbow"]
 CONFIG = """
 name: test_arm
-joints: {names: [shoulder, elbow], low: [-1.0, -1.0], high: [1.0, 1.0]}
+joints: {names: [shoulder, elbow], low: [-1.0, -1.0], high: [1.0, 1.0], max_velocity: 10.0}
 command: {topic: /arm/joint_trajectory, type: trajectory, time_from_start: 0.1}
-joint_states: {topic: /arm/joint_states}
+joint_states: {topic: /arm/joint_states, stamp_bound: 0.001}
 sensation: {topic: /arm/scan, type: LaserScan, size: 3}
 settle: {position_tolerance: 0.01, velocity_threshold: 0.05, settle_time: 0.0, timeout: 1.0,
          sensation_timeout: 0.8, silent_warning: 0.5}

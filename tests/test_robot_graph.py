@@ -27,7 +27,7 @@ TRANSITIONS, STEPS, SEED, RANGE_MAX, HELD_OUT, AMPLITUDE = 300, 800, 0, 8.0, 100
 RECORDED = json.dumps([t.name for t in topics.ALL_TOPICS] + [topics.ROBOT_SCENE, "/arm_controller/joint_trajectory"])
 CONFIG = f"""
 name: fake_arm
-joints: {{names: [joint1, joint2, joint3], low: [-3.1, -3.1, -3.1], high: [3.1, 3.1, 3.1]}}
+joints: {{names: [joint1, joint2, joint3], low: [-3.1, -3.1, -3.1], high: [3.1, 3.1, 3.1], max_velocity: 100.0}}
 command: {{topic: /arm_controller/joint_trajectory, type: trajectory, time_from_start: 0.005}}
 sensation: {{topic: /scan, type: LaserScan, size: 10}}
 settle: {{position_tolerance: 0.01, velocity_threshold: 0.05, settle_time: 0.002, timeout: 5.0, sensation_timeout: 2.0}}
@@ -41,7 +41,7 @@ def launch(run_dir, config, scene: str) -> subprocess.Popen:
     env.pop("ROS_DOMAIN_ID", None)  # each launcher claims its own domain
     run_dir.mkdir(parents=True)
     return subprocess.Popen(
-        [sys.executable, "-m", "sm_sim.nodes.launch", "--robot", str(config), "--run-dir", str(run_dir),
+        [sys.executable, "-m", "sm_learner.experiment.launch", "--robot", str(config), "--run-dir", str(run_dir),
          "--nodes", "recorder,fake_arm,robot,learner,evaluator,explorer", "--seed", str(SEED),
          "--transitions", str(TRANSITIONS), "--steps", str(STEPS), "--status-period", "10",
          "-p", "learner.warmup=200", "-p", "learner.eval_every=200", "-p", f"fake_arm.scene={scene}",

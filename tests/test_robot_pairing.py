@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from sm_sim.robot import (Pairer, RobotConfigError, SAMPLE_FAILURES, clean_ranges, image_sensation,
+from sm_sim.robot import (Pairer, RawImage, RobotConfigError, SAMPLE_FAILURES, clean_ranges, image_sensation,
                           robot_config_from_dict)
 from sm_sim.robot.fake_arm import ArmMotion, SceneSchedule
 from sm_sim import make_world
@@ -319,3 +319,241 @@ def test_fake_arm_motion_and_scene():
     assert all(SceneSchedule(w, "MTM", 0).before_command(i) for i in range(3))
     mm = SceneSchedule(w, "MM", 0)
     assert not any(mm.before_command(i) for i in range(5)) and not mm.translation.any()
+
+
+# ---------------------------------------------------------------------------------------------
+# Streams as real drivers send them (issue 17): each of these failed on the bridge before.
+class RealArm:
+    """A synthetic arm with a real driver's habits: joint states every 2 ms (``velocity``: "given",
+    "nan" as joint_state_broadcaster on position-only hardware, or "none"), optional encoder noise,
+    optionally split into one message per joint; scans every 5 ms whose clock runs ``scan_skew_ns``
+    ahead of the joint states'. Positions follow a smooth move of ``move_ms``."""
+
+    def __init__(self, pairer: Pairer, velocity: str = "given", noise: float = 0.0, split: bool = False,
+                 scan_skew_ns: int = 0, move_ms: int = 20, seed: int = 0, start=(0.0, 0.0)) -> None:
+        self.p, self.t, self.move_ms = pairer, 10 * MS, move_ms
+        self.velocity, self.noise, self.split, self.skew = velocity, noise, split, scan_skew_ns
+        self.rng = np.random.default_rng(seed)
+        self.pos = np.array(start, dtype=np.float64)
+
+    @staticmethod
+    def scan_at(pos):
+        return np.array([pos[0], pos[1], pos[0] * pos[1] + 2.0], np.float32)
+
+    def command(self, target, ms: int = 150):
+        start, t_cmd = self.pos.copy(), self.t
+        self.p.command(target, self.t)
+        for _ in range(ms):
+            self.t += MS
+            a = min(1.0, (self.t - t_cmd) / (self.move_ms * MS))
+            s = a * a * a * (10 - 15 * a + 6 * a * a)
+            self.pos = start + s * (np.asarray(target, np.float64) - start)
+            ms_now = self.t // MS
+            if ms_now % 2 == 0:
+                measured = self.pos + (self.rng.normal(0, self.noise, 2) if self.noise else 0.0)
+                vel = {"given": [0.0, 0.0] if a >= 1 else list((np.asarray(target) - start) / (self.move_ms * 1e-3)),
+                       "nan": [np.nan, np.nan], "none": []}[self.velocity]
+                if self.split:
+                    for j in (1, 0):
+                        self.p.joint_state([NAMES[j]], [measured[j]], vel[j:j + 1], self.t, self.t)
+                else:
+                    self.p.joint_state(["gripper", "j2", "j1"], [0.5, measured[1], measured[0]],
+                                       ([0.0, vel[1], vel[0]] if vel else []), self.t, self.t)
+            if ms_now % 5 == 0:
+                self.p.sensation(self.scan_at(self.pos), self.t + self.skew, self.t)
+
+
+def _assert_no_mispairing(p: Pairer, targets) -> list:
+    tr = p.pop_transitions()
+    for t in tr:
+        np.testing.assert_allclose(t.s_t, RealArm.scan_at(np.asarray(targets[2 * t.index])), atol=1e-5)
+        np.testing.assert_allclose(t.s_t1, RealArm.scan_at(np.asarray(targets[2 * t.index + 1])), atol=1e-5)
+    return tr
+
+
+TARGETS = [[0.5, -0.5], [0.1, 0.2], [-0.7, 0.3], [0.9, 0.9], [0.0, -0.8], [-0.3, 0.6]]
+
+
+def test_nan_velocities_mean_no_velocity_and_the_arm_still_settles():
+    p = Pairer(config(settle={"settle_time": 0.02}))
+    arm = RealArm(p, velocity="nan")
+    for tg in TARGETS:
+        arm.command(tg)
+    assert p.rejected["invalid_joint_state"] == 0
+    assert len(_assert_no_mispairing(p, TARGETS)) == 3 and p.samples_ok == 6
+
+
+def test_noisy_encoders_settle_over_the_hold_window():
+    """Noise of 0.5 mrad at 500 Hz: one finite difference is 0.35 rad/s, far over the threshold;
+    over a 40 ms hold the slope is well under it."""
+    p = Pairer(config(settle={"settle_time": 0.04, "velocity_threshold": 0.05}))
+    arm = RealArm(p, velocity="none", noise=0.0005, seed=1)
+    for tg in TARGETS:
+        arm.command(tg)
+    assert p.samples_ok == 6 and p.failures["timeout"] == 0
+    assert len(_assert_no_mispairing(p, TARGETS)) == 3
+
+
+def test_joints_split_over_several_messages_are_merged():
+    p = Pairer(config(settle={"settle_time": 0.01}))
+    arm = RealArm(p, split=True)
+    for tg in TARGETS:
+        arm.command(tg)
+    assert p.rejected["joint_missing"] == 0 and p.samples_ok == 6
+    assert len(_assert_no_mispairing(p, TARGETS)) == 3
+
+
+def test_split_messages_that_never_meet_within_the_stamp_bound_are_joint_missing():
+    p = Pairer(config(joint_states={"stamp_bound": 0.001}, settle={"settle_time": 0.0}))
+    p.command([0.0, 0.0], 0)
+    for ms in range(2, 1200, 4):       # j2 always 2 ms after j1: never within 1 ms
+        p.joint_state(["j1"], [0.0], [0.0], ms * MS, ms * MS)
+        p.joint_state(["j2"], [0.0], [0.0], (ms + 2) * MS, (ms + 2) * MS)
+    assert p.samples_ok == 0 and p.failures["joint_missing"] == 1 and p.rejected["joint_missing"] > 100
+
+
+def test_continuous_joint_near_pi_settles_by_the_shortest_angle():
+    cfg = config(joints={"names": NAMES, "low": [-3.2, -1.0], "high": [3.2, 1.0], "max_velocity": 10.0,
+                         "continuous": ["j1"]}, settle={"settle_time": 0.004, "timeout": 2.0})
+    p = Pairer(cfg)
+    p.command([3.14, 0.0], 0)
+    for ms in range(2, 20, 2):          # the encoder reads -pi + 0.003 + small noise: 0.0046 rad away
+        p.joint_state(NAMES, [-3.1386 + 1e-5 * (ms % 4), 0.0], [0.0, 0.0], ms * MS, ms * MS)
+        p.sensation(np.ones(3, np.float32), ms * MS, ms * MS)
+    assert p.samples_ok == 1
+    np.testing.assert_allclose(p.finished[-1].motor, [3.14, 0.0])
+
+
+def test_velocity_threshold_per_joint():
+    cfg = config(settle={"velocity_threshold": [0.05, 0.5], "settle_time": 0.0})
+    assert cfg.velocity_threshold.tolist() == [0.05, 0.5]
+    p = Pairer(cfg)
+    p.command([0.0, 0.0], 0)
+    p.joint_state(NAMES, [0.0, 0.0], [0.0, 0.3], 1 * MS, 1 * MS)   # j2 at 0.3 rad/s: under its 0.5
+    p.sensation(np.ones(3, np.float32), 2 * MS, 2 * MS)
+    assert p.samples_ok == 1
+    p.command([0.0, 0.0], 3 * MS)
+    p.joint_state(NAMES, [0.0, 0.0], [0.3, 0.0], 4 * MS, 4 * MS)   # j1 at 0.3: over its 0.05
+    p.sensation(np.ones(3, np.float32), 5 * MS, 5 * MS)
+    assert p.samples_ok == 1
+
+
+def test_settle_timeout_shorter_than_the_longest_move_is_refused():
+    joints = {"names": NAMES, "low": [-3.14, -1.0], "high": [3.14, 1.0], "max_velocity": [0.5, 1.0]}
+    with pytest.raises(RobotConfigError, match=r"settle.timeout=2.0: is shorter than the longest move \(23.6 s for j1"):
+        config(joints=joints, settle={"timeout": 2.0})
+    ok = config(joints=joints, settle={"timeout": 30.0})       # 1.875 * 6.28 / 0.5 = 23.55 s
+    assert ok.longest_move()[1] == 0 and 23 < ok.longest_move()[0] < 24
+    assert config(joints=joints, command={"max_step": 0.5}, settle={"timeout": 2.0}).longest_move()[0] < 2
+    with pytest.raises(RobotConfigError, match="joints.max_velocity=None: is required"):
+        robot_config_from_dict({"joints": {"names": NAMES, "low": [-1.0, -1.0], "high": [1.0, 1.0]},
+                                "command": {"topic": "/c"}, "sensation": {"topic": "/s", "size": 3}})
+
+
+def test_clock_skew_never_pairs_a_reading_from_another_pose():
+    """The scanner's clock 3 s ahead of the joint states': before, every sample was 'ok' with a
+    frame taken on the way (one frame used for two commands). Now each fails as clock_skew."""
+    p = Pairer(config(settle={"settle_time": 0.01}))
+    arm = RealArm(p, scan_skew_ns=3_000_000_000)
+    for tg in TARGETS:
+        arm.command(tg)
+    assert p.pop_transitions() == [] and p.samples_ok == 0
+    assert p.failures["clock_skew"] == 6 and p.discards["clock_skew"] == 3
+    assert "3.000 s ahead of the joint states'" in p.last_failure.detail
+    assert "clock_skew" in p.diagnosis() and "stamp_source: arrival" in p.diagnosis()
+    # the fix the diagnosis names: stamp the scans on arrival
+    p = Pairer(config(settle={"settle_time": 0.01}, sensation={"stamp_source": "arrival"}))
+    arm = RealArm(p, scan_skew_ns=3_000_000_000)
+    for tg in TARGETS:
+        arm.command(tg)
+    assert p.samples_ok == 6 and len(_assert_no_mispairing(p, TARGETS)) == 3
+
+
+def test_a_sensation_is_used_once_and_only_if_it_arrived_after_the_command():
+    p = Pairer(config(settle={"settle_time": 0.0}, clock={"max_skew": 100.0}))
+    p.joint_state(NAMES, [0.0, 0.0], [0, 0], 1 * MS, 1 * MS)
+    p.sensation(np.full(3, 7, np.float32), 500 * MS, 2 * MS)        # stamped far ahead, arrives before any command
+    p.command([0.0, 0.0], 3 * MS)
+    p.joint_state(NAMES, [0.0, 0.0], [0, 0], 4 * MS, 4 * MS)        # settled at once
+    assert p.samples_ok == 0                                        # the early frame is not this command's
+    p.sensation(np.full(3, 1, np.float32), 600 * MS, 5 * MS)
+    assert p.samples_ok == 1 and p.finished[-1].sensation[0] == 1
+    p.command([0.0, 0.0], 6 * MS)
+    p.joint_state(NAMES, [0.0, 0.0], [0, 0], 7 * MS, 7 * MS)
+    assert p.samples_ok == 1                                        # frame 1 is not used twice
+    p.tick(600 * MS)
+    assert p.failures["sensation_missing"] == 1
+
+
+def test_zero_stamps_are_named_and_stamp_source_arrival_fixes_them():
+    p = Pairer(config(settle={"settle_time": 0.0}))
+    p.command([0.0, 0.0], 0)
+    for ms in range(1, 1200, 2):
+        assert p.joint_state(NAMES, [0.0, 0.0], [0, 0], 0, ms * MS) == "zero_stamp"
+    assert p.failures["zero_stamp"] == 1 and p.rejected["zero_stamp"] == 600
+    assert "stamp_source: arrival" in p.diagnosis()
+    p = Pairer(config(settle={"settle_time": 0.0}, joint_states={"stamp_source": "arrival"},
+                      sensation={"stamp_source": "arrival"}))
+    p.command([0.0, 0.0], 0)
+    p.joint_state(NAMES, [0.0, 0.0], [0, 0], 0, 1 * MS)
+    p.sensation(np.ones(3, np.float32), 0, 2 * MS)
+    assert p.samples_ok == 1
+    p = Pairer(config(settle={"settle_time": 0.0}))                # a sensor without stamps
+    p.command([0.0, 0.0], 0)
+    p.joint_state(NAMES, [0.0, 0.0], [0, 0], 1 * MS, 1 * MS)
+    assert p.sensation(np.ones(3, np.float32), 0, 2 * MS) == "zero_stamp"
+    p.tick(600 * MS)
+    assert p.failures["zero_stamp"] == 1
+
+
+def test_latency_drift_warns():
+    p = Pairer(config(clock={"latency_drift": 0.1, "max_skew": 10.0}))
+    for ms in range(0, 3000, 10):
+        lag = 0 if ms < 1500 else 300 * MS      # the sensor's clock steps back by 0.3 s
+        p.sensation(np.ones(3, np.float32), ms * MS - lag, ms * MS)
+    assert any("sensation latency (arrival - stamp) drifted by +0.300 s" in w for w in p.warnings)
+
+
+def test_invalid_ray_policy():
+    raw = [np.nan, 0.05, 1.0, 12.0, np.inf, -np.inf]
+    r = clean_ranges(raw, range_max=8.0, range_min=0.1)           # default: NaN and below range_min reject
+    assert np.isnan(r[0]) and np.isnan(r[1]) and r[2] == 1 and r[3] == 8 and r[4] == 8 and r[5] == 0
+    r = clean_ranges(raw, 8.0, no_return=9.0, range_min=0.1,
+                     policy={"nan": "no_return", "below_min": "min", "above_max": "reject"})
+    assert r[0] == 9 and r[1] == np.float32(0.1) and np.isnan(r[3]) and r[4] == 9
+    r = clean_ranges(raw, 8.0, range_min=0.1, policy={"nan": "zero", "below_min": "keep", "above_max": "keep"})
+    assert r[0] == 0 and r[1] == np.float32(0.05) and r[3] == 12
+    cfg = config(sensation={"invalid_rays": {"nan": "zero"}})
+    assert cfg.invalid_rays == {"nan": "zero", "below_min": "reject", "above_max": "no_return"}
+    with pytest.raises(RobotConfigError, match="sensation.invalid_rays.nan='min'"):
+        config(sensation={"invalid_rays": {"nan": "min"}})
+
+
+def test_images_stay_raw_until_paired_and_the_buffer_is_bounded():
+    h, w = 480, 640
+    cfg = config(sensation={"type": "Image", "size": h * w * 3, "buffer_mb": 8},
+                 settle={"settle_time": 0.05, "velocity_threshold": 0.05, "timeout": 10.0})
+    p = Pairer(cfg)
+    frame = lambda v: RawImage(h, w, "rgb8", w * 3, np.full(h * w * 3, v, np.uint8))  # noqa: E731
+    p.command([0.5, 0.0], 0)
+    peak = 0
+    for k in range(1, 400):               # 4 s of a 100 Hz camera while the arm creeps inside the tolerance
+        t = k * 10 * MS
+        p.joint_state(NAMES, [0.5 - 0.009 + 0.00004 * k, 0.0], [0.1, 0.0], t, t)    # 0.1 rad/s: not still
+        p.sensation(frame(k % 200), t, t)
+        peak = max(peak, p.buffered_bytes)
+    assert peak <= 8 << 20 and p.dropped_sensations > 0
+    for k in range(400, 420):             # still: settles, and the next frame is decoded
+        t = k * 10 * MS
+        p.joint_state(NAMES, [0.5, 0.0], [0.0, 0.0], t, t)
+        p.sensation(frame(255), t + MS, t + MS)
+    assert p.samples_ok == 1 and p.finished[-1].sensation.dtype == np.float32
+    assert p.finished[-1].sensation.shape == (h * w * 3,) and p.finished[-1].sensation[0] == 1.0
+    assert p.buffered_bytes == 0     # nothing kept between samples
+    # while the arm is outside the tolerance nothing is buffered at all
+    p.command([-0.5, 0.0], 5 * 10**9)
+    for k in range(1, 50):
+        t = 5 * 10**9 + k * 10 * MS
+        p.joint_state(NAMES, [0.0, 0.0], [1.0, 0.0], t, t)
+        p.sensation(frame(1), t + MS, t + MS)
+        assert p.buffered_bytes <= 3 * h * w * 3

@@ -18,7 +18,7 @@ pytest.importorskip("rosbags")
 from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
-from sm_learner.nodes.replay import main as replay_main, replay  # noqa: E402
+from sm_learner.experiment.replay import main as replay_main, replay  # noqa: E402
 from sm_sim import make_world  # noqa: E402
 from sm_sim.robot import robot_config_from_dict  # noqa: E402
 from sm_sim.robot.fake_arm import ArmMotion, SceneSchedule  # noqa: E402
@@ -26,8 +26,8 @@ from sm_sim.robot.fake_arm import ArmMotion, SceneSchedule  # noqa: E402
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
 NAMES = ["joint1", "joint2", "joint3"]
-CONFIG = {"name": "session", "joints": {"names": NAMES, "low": [-3.0] * 3, "high": [3.0] * 3},
-          "command": {"topic": "/arm_controller/joint_trajectory", "type": "trajectory"},
+CONFIG = {"name": "session", "joints": {"names": NAMES, "low": [-3.0] * 3, "high": [3.0] * 3, "max_velocity": 200.0},
+          "command": {"topic": "/arm_controller/joint_trajectory", "type": "trajectory", "time_from_start": 0.05},
           "sensation": {"topic": "/scan", "type": "LaserScan", "size": 10},
           "settle": {"position_tolerance": 0.01, "velocity_threshold": 0.05, "settle_time": 0.02,
                      "timeout": 1.0, "sensation_timeout": 0.5},

@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState, LaserScan
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from sm_msgs_py import topics
+from sm_msgs_py import graph, topics
 from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import SmNode, run
 
@@ -31,7 +31,7 @@ from sm_sim.robot.fake_arm import ArmMotion, SceneSchedule
 
 class FakeArmNode(SmNode):
     def __init__(self) -> None:
-        super().__init__("sm_fake_arm")
+        super().__init__(graph.ros_name("fake_arm"))
         p = self.param
         controller = str(p("controller", "arm_controller", "controller name: /<controller>/joint_trajectory, /commands"))
         seed = int(p("seed", 0, "seed of the room, the scene translations and the joint-state noise", low=0))

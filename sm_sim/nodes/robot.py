@@ -1,18 +1,23 @@
 """sm-robot: the robot bridge. It takes the simulator's place in the graph for a real arm.
 
 A thin shell around :class:`sm_sim.robot.Pairer`. It reads the robot config (``config`` parameter,
-a YAML file; README "Connect your arm"), subscribes best effort (which matches reliable and
-best-effort publishers) to the arm's command topic (to know each target), its joint states, its
-sensation and, optionally, a ground-truth ``PointStamped``; and publishes:
+a YAML file; README "Connect your arm"), subscribes to the arm's command topic reliably (a lost
+command would leave the explorer waiting), and best effort (which matches reliable and best-effort
+publishers) to its joint states, its sensation and, optionally, a ground-truth ``PointStamped``;
+and publishes:
 
 * latched: the world description (joint names, limits, sensation kind and size, the command topic
   and type for the explorer) and the probe grid (a regular grid inside the joint limits; with ground
   truth, the held-out visited states and, on the ground-truth topic, their positions);
 * ``/sm/transitions``: commands 2k and 2k+1 paired exactly as the simulator does;
 * ``/sm/simulator/status``: the same flow-control counters as the simulator (``messages`` =
-  commands finished, settled or failed), plus every discard and rejection by reason.
+  commands finished, settled or failed), plus every discard and rejection by reason, the streams'
+  latencies and clock skew, and the arm's latest pose (``pose.<i>``, config order: the explorer
+  checks the start pose against the box and times its first move from it).
 
 It never commands the arm itself. A silent sensor gets a warning, and a notice when it is back.
+When the last ``fail_after`` samples all failed, nothing good is coming: it logs why and what to
+change (:meth:`Pairer.diagnosis`) and exits with code 3, so the launcher stops the run as failed.
 """
 from __future__ import annotations
 
@@ -24,7 +29,7 @@ from geometry_msgs.msg import PointStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, String
 
-from sm_msgs_py import codecs, topics
+from sm_msgs_py import codecs, graph, topics
 from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import SmNode, run
 
@@ -35,10 +40,12 @@ from sm_sim.robot import HeldOut, Pairer, RobotConfigError, load_robot_config
 
 class RobotBridgeNode(SmNode):
     def __init__(self) -> None:
-        super().__init__("sm_robot")
+        super().__init__(graph.ros_name("robot"))
         path = str(self.param("config", "", "robot config YAML file (README, 'Connect your arm')"))
         flush = float(self.param("flush_period", 0.2, "seconds after which a partial transition batch is published",
                                   low=0.001))
+        self.fail_after = int(self.param("fail_after", 50, "stop (exit 3, naming the reason) when this many samples "
+                                         "in a row failed; 0 = never", low=0))
         try:
             if not path:
                 raise RobotConfigError("config", path, "the robot bridge needs a robot config file")
@@ -69,7 +76,7 @@ class RobotBridgeNode(SmNode):
 
         raw = topics.RAW_SUBSCRIPTION_QOS
         self.create_subscription(robot_io.command_class(cfg.command_type), cfg.command_topic,
-                                 self.guarded(cfg.command_topic, self.on_command), raw)
+                                 self.guarded(cfg.command_topic, self.on_command), topics.COMMAND_QOS)
         self.create_subscription(JointState, cfg.joint_state_topic,
                                  self.guarded(cfg.joint_state_topic, self.on_joint_state), raw)
         self.create_subscription(robot_io.sensation_class(cfg.sensation_type), cfg.sensation_topic,
@@ -94,6 +101,9 @@ class RobotBridgeNode(SmNode):
             self.get_logger().warning(text)
 
     def on_command(self, msg) -> None:
+        if robot_io.is_hold(msg):  # the explorer's stop: no sample
+            self.get_logger().info(f"hold (stop) command on {self.cfg.command_topic}")
+            return
         target, _ = robot_io.decode_command(msg, self.cfg.joint_names)
         out = (target < self.cfg.low) | (target > self.cfg.high)
         if out.any():
@@ -141,6 +151,15 @@ class RobotBridgeNode(SmNode):
     # ------------------------------------------------------------------ outputs
     def _after(self) -> None:
         self.pairer.finished.clear()
+        for w in self.pairer.warnings:
+            self._warn(w.split(" ", 1)[0] + " drift", w)
+        self.pairer.warnings.clear()
+        if self.fail_after and self.pairer.consecutive_failures >= self.fail_after and self.exit_code == 0:
+            self.get_logger().fatal(f"stopping: the last {self.pairer.consecutive_failures} samples all failed: "
+                                    + self.pairer.diagnosis())
+            self._publish_status(force=True)
+            self.finish(3)
+            return
         for t in self.pairer.pop_transitions():
             if self.held_out is not None:
                 if t.p_t is None or t.p_t1 is None:
@@ -151,7 +170,7 @@ class RobotBridgeNode(SmNode):
                         self._publish_held_out()
                     continue
             self._rows.append(t)
-        if len(self._rows) >= self.cfg.transitions_per_message:
+        if len(self._rows) >= self.cfg.rows_per_message:
             self.flush()
         done = self.pairer.samples_done
         if done != self._done_reported:  # a command finished: tell the explorer at once
@@ -167,7 +186,8 @@ class RobotBridgeNode(SmNode):
 
     def flush(self) -> None:
         while self._rows:
-            chunk, self._rows = self._rows[: self.cfg.transitions_per_message], self._rows[self.cfg.transitions_per_message:]
+            rows = self.cfg.rows_per_message
+            chunk, self._rows = self._rows[:rows], self._rows[rows:]
             stack = lambda name: np.stack([getattr(t, name) for t in chunk])  # noqa: E731
             self.pub_transitions.publish(codecs.encode_transitions(stack("m_t"), stack("s_t"), stack("m_t1"),
                                                                    stack("s_t1")))
@@ -181,7 +201,17 @@ class RobotBridgeNode(SmNode):
     def counters(self) -> dict[str, float]:
         c = self.pairer.counters()
         done = c["samples_done"]
-        return {"messages": done, "commands": done, "received_commands": c["commands"],
+        p = self.pairer
+        extra: dict[str, float] = {"pose_known": float(p.pose is not None)}
+        if p.pose is not None:
+            extra.update({f"pose.{i}": float(v) for i, v in enumerate(p.pose)})
+        for stream, watch in p.latency.items():
+            if watch.latency_ns is not None:
+                extra[f"latency.{stream}"] = watch.latency_ns * 1e-9
+        skew = p.skew_ns()
+        if skew is not None:
+            extra["clock_skew.sensation"] = skew * 1e-9
+        return {**extra, "messages": done, "commands": done, "received_commands": c["commands"],
                 "attempted": c["attempted"], "valid": c["valid"] - self.held_transitions,
                 "discarded": c["discarded"], "held_out": self.held_transitions,
                 "published": self.published, **{k: v for k, v in c.items() if k not in ("commands", "attempted",

@@ -3,7 +3,8 @@
 ``sm-replay --robot FILE BAG`` reads the arm's own streams (command topic, joint states, sensation,
 optional ground-truth positions) from a bag that any recorder wrote (rosbag2 MCAP: a folder with
 metadata.yaml and *.mcap, or one .mcap), feeds them to the same :class:`sm_sim.robot.Pairer` as the
-live bridge, in log-time order (log time = arrival time, which drives the timeouts; header stamps
+live bridge (a fresh one per bag given: each bag is its own session, so the end of one never
+pairs with the start of the next), in log-time order (log time = arrival time, which drives the timeouts; header stamps
 decide settling and pairing), and returns the transitions, the probe set and the accounting.
 """
 from __future__ import annotations
@@ -55,49 +56,35 @@ def _types(cfg: RobotConfig) -> dict[str, str]:
 
 def pair_robot_bags(bag_paths: Iterable, cfg: RobotConfig) -> RobotBagContents:
     """Pair the raw robot topics of the bags (in the order given) with the live bridge's core."""
-    files = [f for p in ([bag_paths] if isinstance(bag_paths, (str, Path)) else bag_paths) for f in bag_files(Path(p))]
-    if not files:
+    sessions = [bag_files(Path(p)) for p in ([bag_paths] if isinstance(bag_paths, (str, Path)) else bag_paths)]
+    if not any(sessions):
         raise RobotBagError("no bag given")
     want = _types(cfg)
-    pairer = Pairer(cfg)
+    pairers: list[Pairer] = []
     held = HeldOut(cfg.ground_truth.held_out) if cfg.ground_truth else None
     rows: list = []
     skipped: list[dict] = []
     reports: list[dict] = []
-    for path in files:
-        reader = BagReader(path)
-        have = reader.topics()
-        for topic, type_name in want.items():
-            if topic not in have:
-                raise RobotBagError(f"{path}: no {topic} topic (the robot config names it; the bag has "
-                                    f"{sorted(have) or 'no readable topic'})")
-            if have[topic] and have[topic] != type_name:
-                raise RobotBagError(f"{path}: {topic} is {have[topic]}, the robot config needs {type_name}")
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", BagDamagedWarning)
-            raw = list(reader.messages(topics=list(want), decode=False))
-        raw.sort(key=lambda m: m.log_time_ns)   # arrival order; stable, so equal times keep file order
-        counts = {t: 0 for t in want}
-        for m in raw:
-            index = counts[m.topic]
-            counts[m.topic] += 1
-            try:
-                _feed(pairer, cfg, m.topic, deserialize(m.message, want[m.topic]), m.log_time_ns)
-            except ContractError as exc:
-                skipped.append({"bag": str(path), "topic": m.topic, "index": index, "log_time_ns": m.log_time_ns,
-                                "field": exc.field, "reason": str(exc)})
-            for t in pairer.pop_transitions():
-                if held is not None:
-                    if t.p_t is None or t.p_t1 is None:
-                        continue
-                    if held.take(t):
-                        continue
-                rows.append(t)
-        reports.append({"path": str(path), "messages": counts, "damaged": reader.damaged, "error": reader.error})
-    pairer.end()
-    for t in pairer.pop_transitions():
-        if held is None or not held.take(t):
+
+    def take(pairer: Pairer) -> None:
+        for t in pairer.pop_transitions():
+            if held is not None:
+                if t.p_t is None or t.p_t1 is None:
+                    continue
+                if held.take(t):
+                    continue
             rows.append(t)
+
+    for files in sessions:
+        if pairers:  # a new session: a sample in progress at the end of the last one fails there
+            pairers[-1].end()
+            take(pairers[-1])
+        pairer = Pairer(cfg)
+        pairers.append(pairer)
+        for path in files:
+            _pair_file(path, pairer, cfg, want, take, skipped, reports)
+    pairers[-1].end()
+    take(pairers[-1])
     n_m, n_s = cfg.n_joints, cfg.sensation_size
     stack = lambda name, w: (np.stack([getattr(t, name) for t in rows]).astype(np.float32) if rows  # noqa: E731
                              else np.zeros((0, w), np.float32))
@@ -107,14 +94,47 @@ def pair_robot_bags(bag_paths: Iterable, cfg: RobotConfig) -> RobotBagContents:
         probe_p = np.stack(held.position).astype(np.float32)
     elif held is None:
         probe_m = cfg.probe_grid().astype(np.float32)
-    counters = pairer.counters()
+    counters: dict = {}
+    for p in pairers:
+        for k, v in p.counters().items():
+            counters[k] = counters.get(k, 0) + v
+    counters["sessions"] = len(pairers)
     counters["held_out_states"] = len(held.motor) if held is not None else 0
     return RobotBagContents(stack("m_t", n_m), stack("s_t", n_s), stack("m_t1", n_m), stack("s_t1", n_s),
                             robot_io.robot_world_description(cfg), probe_m, probe_p, counters, skipped, reports)
 
 
+def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, skipped: list, reports: list) -> None:
+    """Feed one bag file's raw robot topics to ``pairer`` in log-time order."""
+    reader = BagReader(path)
+    have = reader.topics()
+    for topic, type_name in want.items():
+        if topic not in have:
+            raise RobotBagError(f"{path}: no {topic} topic (the robot config names it; the bag has "
+                                f"{sorted(have) or 'no readable topic'})")
+        if have[topic] and have[topic] != type_name:
+            raise RobotBagError(f"{path}: {topic} is {have[topic]}, the robot config needs {type_name}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagDamagedWarning)
+        raw = list(reader.messages(topics=list(want), decode=False))
+    raw.sort(key=lambda m: m.log_time_ns)   # arrival order; stable, so equal times keep file order
+    counts = {t: 0 for t in want}
+    for m in raw:
+        index = counts[m.topic]
+        counts[m.topic] += 1
+        try:
+            _feed(pairer, cfg, m.topic, deserialize(m.message, want[m.topic]), m.log_time_ns)
+        except ContractError as exc:
+            skipped.append({"bag": str(path), "topic": m.topic, "index": index, "log_time_ns": m.log_time_ns,
+                            "field": exc.field, "reason": str(exc)})
+        take(pairer)
+    reports.append({"path": str(path), "messages": counts, "damaged": reader.damaged, "error": reader.error})
+
+
 def _feed(pairer: Pairer, cfg: RobotConfig, topic: str, msg: Any, log_time: int) -> None:
     if topic == cfg.command_topic:
+        if robot_io.is_hold(msg):
+            return
         target, _ = robot_io.decode_command(msg, cfg.joint_names)
         out = (target < cfg.low) | (target > cfg.high)
         if out.any():

@@ -49,7 +49,9 @@ def robot_world_description(cfg: RobotConfig) -> codecs.WorldDescription:
 # ------------------------------------------------------------------ commands
 def encode_command(positions: Sequence[float], joint_names: Sequence[str], command_type: str,
                    time_from_start: float = 1.0, stamp_ns: int = 0) -> Any:
-    """JointTrajectory with one point (``time_from_start`` set) or Float64MultiArray (joint order)."""
+    """JointTrajectory with one point (``time_from_start`` set, zero velocity and acceleration at
+    the target, so joint_trajectory_controller plans a smooth rest-to-rest quintic instead of a
+    linear move with a velocity jump at each end) or Float64MultiArray (joint order)."""
     pos = [float(x) for x in positions]
     if len(pos) != len(joint_names) or not all(math.isfinite(x) for x in pos):
         raise ContractError("positions", pos, f"expected {len(joint_names)} finite joint positions")
@@ -63,8 +65,22 @@ def encode_command(positions: Sequence[float], joint_names: Sequence[str], comma
         msg.header.stamp = stamp_from_ns(stamp_ns)
     msg.joint_names = list(joint_names)
     ns = int(round(time_from_start * 1e9))
-    msg.points = [JointTrajectoryPoint(positions=array.array("d", pos),
+    zeros = array.array("d", [0.0] * len(pos))
+    msg.points = [JointTrajectoryPoint(positions=array.array("d", pos), velocities=zeros, accelerations=zeros,
                                        time_from_start=Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000))]
+    return msg
+
+
+def is_hold(msg: Any) -> bool:
+    """An empty JointTrajectory: joint_trajectory_controller stops and holds where it is."""
+    return isinstance(msg, JointTrajectory) and not msg.points
+
+
+def encode_hold(joint_names: Sequence[str]) -> JointTrajectory:
+    """The stop command of a trajectory controller: a trajectory without points (the controller
+    cancels what it is doing and holds the current position)."""
+    msg = JointTrajectory()
+    msg.joint_names = list(joint_names)
     return msg
 
 

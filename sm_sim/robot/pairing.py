@@ -433,6 +433,10 @@ class Pairer:
         if ratio > 1.0:
             self._win.clear()
             self._not_before = stamp
+            while self._sens and self._sens[0].stamp_ns < stamp:   # taken on the way: never this sample's
+                self._drop_first()
+            while self._gt and self._gt[0].stamp_ns < stamp:
+                self._gt.popleft()
             self._note(ratio, err, None)
             return
         win = self._win
