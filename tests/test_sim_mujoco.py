@@ -280,3 +280,82 @@ def test_bench_quick_runs():
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "naive sens/s" in r.stdout and "load average" in r.stdout and "MISMATCH" not in r.stderr
+
+
+# -- the model as a robot with dynamics (sm_sim.worlds.mujoco_robot, no ROS) ----------------------
+def test_trajectory_reference_interpolates_like_the_controllers():
+    from sm_sim.worlds.mujoco_robot import TrajectoryReference
+    ref = TrajectoryReference(np.zeros(2))
+    ref.command(1.0, [(0.5, [1.0, -1.0], None), (1.5, [1.0, 1.0], None)])       # positions only: linear
+    np.testing.assert_allclose(ref.state(1.25)[0], [0.5, -0.5])
+    np.testing.assert_allclose(ref.state(1.25)[1], [2.0, -2.0])
+    np.testing.assert_allclose(ref.state(2.0)[0], [1.0, 0.0])
+    np.testing.assert_allclose(ref.state(9.0)[0], [1.0, 1.0])
+    np.testing.assert_allclose(ref.state(9.0)[1], [0.0, 0.0])
+    ref.command(2.0, [(1.0, [2.0, 0.0], [0.0, 0.0])])                           # from mid-segment, cubic
+    p0, v0 = ref.state(2.0)
+    np.testing.assert_allclose(p0, [1.0, 0.0])
+    np.testing.assert_allclose(v0, [0.0, 2.0])                                   # starts at the reference's velocity
+    np.testing.assert_allclose(ref.state(3.0 - 1e-9)[1], [0.0, 0.0], atol=1e-6)
+    ref.command(5.0, [(0.0, [0.3, 0.3], None)])                                  # forward: a step
+    np.testing.assert_allclose(ref.state(5.0)[0], [0.3, 0.3])
+    with pytest.raises(SimConfigError, match=r"^points\[1\].time_from_start"):
+        ref.command(6.0, [(0.5, [0, 0], None), (0.5, [1, 1], None)])
+
+
+def test_robot_reads_what_the_world_senses_at_its_measured_joints():
+    from sm_sim.worlds.mujoco_robot import MujocoArmRobot
+    w = make_world("mujoco_arm", 2)
+    robot = MujocoArmRobot(w)
+    rng = np.random.default_rng(0)
+    checked = 0
+    for k in range(6):
+        robot.set_translation(w.sample_translation(rng, 1)[0] * 0.3)
+        robot.command(robot.time, [(0.4, w.sample_motor(rng, 1)[0], None)])
+        for _ in range(3):
+            robot.advance(robot.time + 0.15)                 # also mid-move, the arm still moving
+            q, _ = robot.joint_state()
+            if np.any(q < w.motor_low) or np.any(q > w.motor_high):
+                continue                                     # overshot a (soft) joint limit
+            np.testing.assert_allclose(robot.tip(), w.sensor_position(q)[0], atol=1e-12)
+            s, ok = robot.scan()
+            s_w, v_w = w.sense(q, robot.translation)
+            assert ok == bool(v_w[0])
+            if ok:
+                checked += 1
+                np.testing.assert_allclose(s, s_w[0], atol=1e-5)
+    assert checked >= 10
+
+
+def test_robot_settles_within_the_robot_config():
+    """The shipped robot config is valid and its settle tolerances and timeout fit the robot's real
+    settling under the bridge's moves (quintics as long as the config's limits make them)."""
+    from pathlib import Path
+    from sm_sim.robot.config import load_robot_config
+    from sm_sim.worlds.mujoco_robot import settle_statistics
+    cfg = load_robot_config(Path(__file__).resolve().parents[1] / "sm_sim/robot/mujoco_arm.yaml")
+    w = make_world("mujoco_arm", 0)
+    stats = settle_statistics(w, 12, cfg.move_duration, cfg.position_tolerance, cfg.velocity_threshold, seed=3)
+    assert stats["settled_fraction"] == 1.0
+    assert stats["settle_time"].max() + cfg.settle_time < cfg.settle_timeout
+    assert stats["lag"].max() < 1.0                 # settled within 1 s of the move's end
+    np.testing.assert_allclose(cfg.low, w.motor_low, atol=1e-6)
+    np.testing.assert_allclose(cfg.high, w.motor_high, atol=1e-6)
+    assert cfg.joint_names == tuple(w.joint_names) and cfg.sensation_size == w.n_rays
+    assert cfg.ground_truth.dims == 3 and cfg.probe_per_joint == w.probe_points
+    # gravity sags the arm by more than the yaw's tolerance; compensation removes the sag
+    sag = settle_statistics(w, 6, 0.5, 1e-9, 1e9, seed=4, horizon=1.5)["final_error"]
+    flat = settle_statistics(w, 6, 0.5, 1e-9, 1e9, seed=4, horizon=1.5, gravity_compensation=True)["final_error"]
+    assert sag[:, 1].max() > 0.005 and flat[:, 1:].max() < 0.3 * sag[:, 1:].max()
+
+
+def test_trajectory_reference_quintic_rest_to_rest():
+    """What the bridge sends (one point with zero velocities and accelerations): a smooth quintic."""
+    from sm_sim.worlds.mujoco_robot import TrajectoryReference
+    ref = TrajectoryReference(np.zeros(1))
+    ref.command(0.0, [(2.0, [1.0], [0.0], [0.0])])
+    np.testing.assert_allclose(ref.state(1.0)[0], [0.5])
+    np.testing.assert_allclose(ref.state(1.0)[1], [1.875 / 2.0])                 # peak 1.875 d / T
+    p, v, a = ref.state(1e-9, with_acceleration=True)
+    assert abs(v[0]) < 1e-6 and abs(a[0]) < 1e-6
+    np.testing.assert_allclose(ref.state(2.0 - 1e-9, with_acceleration=True)[1:], [[0.0], [0.0]], atol=1e-6)

@@ -24,11 +24,12 @@ WALL_RGBA = {"floor": (0.55, 0.50, 0.45, 1), "ceiling": (0.90, 0.90, 0.92, 1), "
              "wall_x+": (0.25, 0.75, 0.30, 1), "wall_y-": (0.25, 0.35, 0.85, 1), "wall_y+": (0.90, 0.80, 0.20, 1)}
 WALL_HALF_THICKNESS = 0.05
 # Per joint (yaw, shoulder, elbow, wrist, further wrists): position-actuator stiffness kp (N m/rad),
-# joint damping (N m s/rad), torque limit (N m) and link mass (kg) - a 1 m, ~5 kg arm whose
-# shoulder sags ~4 degrees under gravity when stretched out and settles in ~0.5 s, under-damped.
-ACTUATOR_KP = (200.0, 300.0, 150.0, 50.0, 30.0)
-JOINT_DAMPING = (16.0, 20.0, 6.0, 1.2, 0.8)
-TORQUE_LIMIT = (60.0, 80.0, 40.0, 15.0, 10.0)
+# joint damping (N m s/rad), torque limit (N m); link masses (kg). A 1 m, ~5 kg arm, under-damped
+# (about 0.4-0.7 of critical): stretched out, the shoulder sags 0.02 rad under gravity; a uniform
+# babbling move over 0.8 s settles (0.01-0.04 rad, 0.05 rad/s) 0.2-0.5 s after its end.
+ACTUATOR_KP = (500.0, 800.0, 400.0, 150.0, 100.0)
+JOINT_DAMPING = (22.0, 35.0, 12.0, 2.3, 1.5)
+TORQUE_LIMIT = (100.0, 150.0, 80.0, 30.0, 20.0)
 LINK_MASS = (2.0, 1.5, 0.8, 0.5)
 DEFAULT_PITCH_LIMITS = ((-math.pi / 2, math.pi / 2), (-2.6, 2.6), (-2.6, 2.6), (-2.6, 2.6))
 
@@ -455,10 +456,12 @@ def _free_in_model(model: Any, data: Any, surface_geoms: np.ndarray, x: np.ndarr
     return True
 
 
-def build_mjcf(world: MujocoArmWorld) -> str:
+def build_mjcf(world: MujocoArmWorld, gravity_compensation: bool = False) -> str:
     """The world's MJCF: the room (one mocap body: floor, ceiling, walls, objects; geom group 0) and the
     arm on its pedestal (group 1, invisible to the rays), position actuators, gravity, no contacts
-    (the room is the sensor's scenery: it may be moved through the arm, as in the planar world)."""
+    (the room is the sensor's scenery: it may be moved through the arm, as in the planar world).
+    ``gravity_compensation``: the arm's bodies are compensated (``gravcomp``): no sag."""
+    gc = ' gravcomp="1"' if gravity_compensation else ""
     W, D, H = world.room_size
     w = WALL_HALF_THICKNESS
     room = [
@@ -479,7 +482,7 @@ def build_mjcf(world: MujocoArmWorld) -> str:
     lo, hi = world.motor_low, world.motor_high
     indent = "    "
     arm = [f'{indent}<body name="base" pos="{_fmt(*world.base)}">',
-           f'{indent}  <body name="link1">',
+           f'{indent}  <body name="link1"{gc}>',
            f'{indent}    <joint name="joint1" axis="0 0 1" range="{_fmt(lo[0], hi[0])}" damping="{JOINT_DAMPING[0]}"/>',
            f'{indent}    <geom name="turret" class="robot" type="cylinder" size="0.07 0.05" mass="1.0"/>']
     close = [f"{indent}  </body>", f"{indent}</body>"]
@@ -487,7 +490,7 @@ def build_mjcf(world: MujocoArmWorld) -> str:
     for i, length in enumerate(L):
         j = i + 1
         pos = "0 0 0" if i == 0 else f"{_fmt(L[i - 1])} 0 0"
-        arm += [f'{depth}<body name="link{j + 1}" pos="{pos}">',
+        arm += [f'{depth}<body name="link{j + 1}" pos="{pos}"{gc}>',
                 f'{depth}  <joint name="joint{j + 1}" axis="0 -1 0" range="{_fmt(lo[j], hi[j])}" '
                 f'damping="{JOINT_DAMPING[min(j, 4)]}"/>',
                 f'{depth}  <geom name="link{j + 1}" class="robot" type="capsule" fromto="0 0 0 {_fmt(length)} 0 0" '
