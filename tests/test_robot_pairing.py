@@ -557,3 +557,53 @@ def test_images_stay_raw_until_paired_and_the_buffer_is_bounded():
         p.joint_state(NAMES, [0.0, 0.0], [1.0, 0.0], t, t)
         p.sensation(frame(1), t + MS, t + MS)
         assert p.buffered_bytes <= 3 * h * w * 3
+
+
+def test_safe_motion_never_exceeds_the_joint_limits():
+    """A UR5e-like base joint over +-2 pi at 1 s per move was 12.6 rad/s against 3.14: now every
+    move's quintic peak velocity and acceleration stay within the limits, max_step bounds the step."""
+    from sm_sim.robot.motion import SafeMotion
+    low, high = [-6.28, -3.0], [6.28, 3.0]
+    m = SafeMotion(low, high, max_velocity=[3.14, 1.0], max_acceleration=[2.0, 2.0], time_from_start=1.0,
+                   rng=np.random.default_rng(0))
+    assert m.check_start([0.0, 3.5], 0.01, ["base", "shoulder"]).startswith("start pose shoulder=3.5000 is outside")
+    assert m.check_start([0.0, 0.0], 0.01, ["base", "shoulder"]) == ""
+    prev = np.zeros(2)
+    for _ in range(200):
+        mv = m.plan()
+        d = np.abs(mv.target - prev)
+        assert mv.duration >= 1.0
+        assert np.all(1.875 * d / mv.duration <= np.array([3.14, 1.0]) + 1e-9)          # peak velocity
+        assert np.all(5.7735 * d / mv.duration ** 2 <= 2.0 + 1e-9)                       # peak acceleration
+        assert np.all(mv.target >= low) and np.all(mv.target <= high)
+        prev = mv.target
+    m = SafeMotion(low, high, max_velocity=1.0, max_step=0.2, time_from_start=0.5, rng=np.random.default_rng(1))
+    m.check_start([6.2, 0.0], 0.01, ["base", "shoulder"])
+    prev = np.array([6.2, 0.0])
+    for _ in range(100):
+        mv = m.plan()
+        assert np.all(np.abs(mv.target - prev) <= 0.2 + 1e-12) and mv.target[0] <= 6.28
+        prev = mv.target
+    # without a known start the first move is timed over the whole box
+    first = SafeMotion(low, high, max_velocity=1.0, time_from_start=0.1).plan(np.zeros(2))
+    assert first.duration == pytest.approx(1.875 * 12.56)
+    cfg = config(joints={"names": NAMES, "low": [-1.0, -1.0], "high": [1.0, 1.0], "max_velocity": [2.0, 4.0],
+                         "max_acceleration": 8.0}, settle={"timeout": 4.0})
+    assert cfg.move_duration([0.0, 0.0], [1.0, -1.0]) == pytest.approx(max(1.875 / 2.0, (5.7735 / 8.0) ** 0.5), 1e-4)
+
+
+def test_trajectory_commands_stop_at_rest_and_the_hold_is_no_sample():
+    from sm_sim.nodes import robot_io
+    msg = robot_io.encode_command([0.1, 0.2], NAMES, "trajectory", 2.5)
+    (pt,) = msg.points
+    assert list(pt.velocities) == [0.0, 0.0] and list(pt.accelerations) == [0.0, 0.0]
+    assert pt.time_from_start.sec == 2 and pt.time_from_start.nanosec == 500_000_000
+    hold = robot_io.encode_hold(NAMES)
+    assert robot_io.is_hold(hold) and not hold.points and list(hold.joint_names) == NAMES
+    assert not robot_io.is_hold(msg)
+
+
+def test_forward_commands_need_a_max_step():
+    with pytest.raises(RobotConfigError, match="command.max_step=None: is required with command.type=forward"):
+        config(command={"type": "forward"})
+    assert config(command={"type": "forward", "max_step": 0.05}).max_step.tolist() == [0.05, 0.05]

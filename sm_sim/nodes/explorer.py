@@ -2,7 +2,7 @@
 
 It reads the motor space from the latched world description (joint names, ranges and, for a
 lattice motor space such as the discrete world's, the lattice values) and keeps no copy of
-it in its own configuration. Flow control (:class:`FlowControl`): it never has more than
+it in its own configuration. Flow control (:class:`sm_sim.babbling.FlowControl`): it never has more than
 ``window`` command messages in flight, counting what the simulator reports as processed, so a
 reliable subscriber's queue never overflows and no command is lost; it recovers when the
 simulator restarts (its counters go back) or a command message is lost (no acknowledgement for
@@ -12,11 +12,15 @@ It stops once the simulator reports ``transitions`` valid transitions (0: never)
 if asked.
 
 Robot mode (when the world description comes from the robot bridge, ``sm-robot``, and names a
-command topic): it babbles uniformly inside the configured joint limits and publishes one
-``JointTrajectory`` (one point, ``time_from_start`` set) or ``Float64MultiArray`` per command on
-the arm's controller topic, with one command in flight: the next goes out only when the bridge
-reports the previous one settled or timed out. ``dry_run`` prints the commands instead of
-sending them (nothing reaches the arm).
+command topic): it babbles uniformly inside the configured joint limits (within ``max_step`` of
+the last target when set) and publishes one ``JointTrajectory`` (one point with zero velocity and
+acceleration at the target, its duration from the joint limits: :class:`sm_sim.robot.motion.SafeMotion`)
+or ``Float64MultiArray`` per command on the arm's controller topic, with one command in flight:
+the next goes out only when the bridge reports the previous one settled or failed, or after the
+config's ``ack_timeout`` (then the command is counted as lost and babbling goes on). Before the
+first command it waits for the arm's pose (from the bridge's status) and refuses to start (exit
+2) when it lies outside the box. On any stop it sends the controller a hold. ``dry_run`` prints the
+commands, with each move's duration and peak joint velocity, instead of sending them.
 """
 from __future__ import annotations
 
@@ -28,136 +32,20 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, String
 
-from sm_msgs_py import codecs, topics
+from sm_msgs_py import codecs, graph, topics
 from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import Latched, SmNode, run
 
+from sm_sim.babbling import COUNTERS, FlowControl, MotorSampler
 from sm_sim.nodes import robot_io
+from sm_sim.robot.motion import SafeMotion
 
 
-COUNTERS = ("messages", "commands", "attempted", "valid")
-
-
-class FlowControl:
-    """Commands in flight, from the simulator's processed counters (pure; no ROS).
-
-    The simulator's counters are totals since *its* start; here they are totals of this run:
-    when they go back (a restarted simulator) the last values are added to a base, and
-    whatever was in flight is taken as gone. When nothing is acknowledged for ``ack_timeout``
-    seconds while messages are in flight, those are presumed lost and the window opens again;
-    a later acknowledgement that shows they were only late moves the estimate back.
-    """
-
-    def __init__(self, window: int, ack_timeout: float = 5.0) -> None:
-        self.window = max(1, int(window))
-        self.ack_timeout = float(ack_timeout)
-        self.sent_messages = 0
-        self.sent_commands = 0
-        self.sim = dict.fromkeys(COUNTERS, 0)    # latest report of the current simulator
-        self.base = dict.fromkeys(COUNTERS, 0)   # totals of the simulators before it
-        self.lost_messages = 0                   # presumed lost (lost commands: lost_commands)
-        self.lost_commands = 0
-        self.restarts = 0
-        self.seen = False
-        self._last_ack = None  # (messages acknowledged, time)
-        self._commands_per_message: list[int] = []
-
-    def total(self, key: str) -> int:
-        return self.base[key] + self.sim[key]
-
-    @property
-    def acknowledged(self) -> int:
-        return self.total("messages") + self.lost_messages
-
-    @property
-    def in_flight(self) -> int:
-        return max(0, self.sent_messages - self.acknowledged)
-
-    @property
-    def commands_in_flight(self) -> int:
-        return max(0, self.sent_commands - self.total("commands") - self.lost_commands)
-
-    def report(self, values: dict[str, int], now: float) -> str:
-        """Take one simulator status; returns a warning to log ('' when all is well)."""
-        warning = ""
-        if self.seen and values["messages"] < self.sim["messages"]:
-            self.restarts += 1
-            gone = self.in_flight
-            self.lost_messages += gone
-            self.lost_commands += self.commands_in_flight
-            for k in COUNTERS:
-                self.base[k] += self.sim[k]
-            self.sim = dict.fromkeys(COUNTERS, 0)
-            warning = (f"the simulator restarted (its counters went back to {values['messages']} messages); "
-                       f"{gone} message(s) in flight taken as lost, flow control rebased")
-        self.sim = {k: int(values[k]) for k in COUNTERS}
-        self.seen = True
-        # late acknowledgements of messages presumed lost: give the estimate back
-        over = self.total("messages") + self.lost_messages - self.sent_messages
-        if over > 0 and self.lost_messages:
-            back = min(over, self.lost_messages)
-            self.lost_messages -= back
-        over_c = self.total("commands") + self.lost_commands - self.sent_commands
-        if over_c > 0 and self.lost_commands:
-            self.lost_commands -= min(over_c, self.lost_commands)
-        if self._last_ack is None or self.acknowledged != self._last_ack[0]:
-            self._last_ack = (self.acknowledged, now)
-        return warning
-
-    def sent(self, commands: int, now: float) -> None:
-        if self.in_flight == 0:
-            self._last_ack = (self.acknowledged, now)  # the acknowledgement clock starts with the first in flight
-        self.sent_messages += 1
-        self.sent_commands += commands
-
-    def check_timeout(self, now: float) -> str:
-        """Presume the messages in flight lost when none was acknowledged for ``ack_timeout`` s."""
-        if not self.in_flight or self._last_ack is None or now - self._last_ack[1] < self.ack_timeout:
-            return ""
-        gone, gone_c = self.in_flight, self.commands_in_flight
-        self.lost_messages += gone
-        self.lost_commands += gone_c
-        self._last_ack = (self.acknowledged, now)
-        return (f"no acknowledgement from the simulator for {self.ack_timeout:.1f} s: {gone} command message(s) "
-                f"presumed lost, window reopened")
-
-    def can_send(self) -> bool:
-        return self.in_flight < self.window
-
-    def needed(self, target: int) -> int:
-        """Commands still needed for ``target`` valid transitions if every pair in flight is valid."""
-        half_pair = self.sim["commands"] - 2 * self.sim["attempted"]  # a first half awaiting its second
-        return 2 * (target - self.total("valid")) - self.commands_in_flight - half_pair
-
-
-
-class MotorSampler:
-    """Uniform draws over a world description's motor space (box or lattice)."""
-
-    def __init__(self, desc: codecs.WorldDescription, rng: np.random.Generator) -> None:
-        self.low = np.asarray(desc.motor_low)
-        self.high = np.asarray(desc.motor_high)
-        values = desc.parameters.get("motor_values")
-        self.values = [np.asarray(v, dtype=np.float64) for v in values] if values else None
-        self.rng = rng
-
-    def sample(self, n: int) -> np.ndarray:
-        if self.values is None:
-            return self.rng.uniform(self.low, self.high, size=(n, self.low.size))
-        return np.stack([v[self.rng.integers(0, v.size, size=n)] for v in self.values], axis=1)
-
-    def sample_float32(self, n: int) -> np.ndarray:
-        """Draws as float32 (the batch topic's type), kept inside the range after rounding."""
-        m = self.sample(n).astype(np.float32)
-        lo, hi = self.low.astype(np.float32), self.high.astype(np.float32)
-        lo = np.where(lo < self.low, np.nextafter(lo, np.float32(np.inf)), lo)
-        hi = np.where(hi > self.high, np.nextafter(hi, np.float32(-np.inf)), hi)
-        return np.clip(m, lo, hi)
 
 
 class ExplorerNode(SmNode):
     def __init__(self) -> None:
-        super().__init__("sm_explorer")
+        super().__init__(graph.ros_name("explorer"))
         self.seed = int(self.param("seed", 1, "seed of the motor command draws", low=0))
         self.rate = float(self.param("rate", 0.0, "motor commands per second; 0 = as fast as the graph takes them",
                                      low=0.0, high=1e9, on_change=self._set_rate))
@@ -180,6 +68,10 @@ class ExplorerNode(SmNode):
             "(the arm's controller and the bridge, and a recorder)", low=1))
         self.robot: dict | None = None        # the bridge's command settings: robot mode
         self.pub_robot = None
+        self.motion: SafeMotion | None = None
+        self.robot_pose: np.ndarray | None = None   # the arm's pose, from the bridge's status
+        self.start_checked = False
+        self.holds_sent = 0
         self.desc: codecs.WorldDescription | None = None
         self.sampler: MotorSampler | None = None
         self.flow = FlowControl(self.window, ack_timeout)
@@ -221,10 +113,19 @@ class ExplorerNode(SmNode):
         if ctype not in robot_io.COMMAND_CLASSES:
             raise ContractError("parameters.command.type", ctype, f"must be one of {', '.join(robot_io.COMMAND_CLASSES)}")
         self.robot = {"topic": str(command["topic"]), "type": ctype,
-                      "time_from_start": float(command.get("time_from_start", 1.0))}
+                      "time_from_start": float(command.get("time_from_start", 1.0)),
+                      "start_tolerance": command.get("start_tolerance") or 0.0}
+        if not command.get("max_velocity"):
+            raise ContractError("parameters.command.max_velocity", command.get("max_velocity"),
+                                "a robot bridge must give joint speed limits (joints.max_velocity)")
+        self.motion = SafeMotion(self.desc.motor_low, self.desc.motor_high, command["max_velocity"],
+                                 command.get("max_acceleration"), command.get("max_step"),
+                                 self.robot["time_from_start"], np.random.default_rng(self.seed))
+        self._robot_since = time.monotonic()
         self.per_message, self.window = 1, 1      # one command in flight
-        # the bridge reports each command settled or timed out: never presume one lost and overlap
-        self.flow.window, self.flow.ack_timeout = 1, float("inf")
+        # the bridge reports each command settled or failed within ack_timeout: no report by then
+        # means the command was lost (counted as presumed_lost), and the next one goes out
+        self.flow.window, self.flow.ack_timeout = 1, float(command.get("ack_timeout", 60.0))
         if self.dry_run:
             if self.rate <= 0:
                 self.rate = 2.0
@@ -232,15 +133,61 @@ class ExplorerNode(SmNode):
         else:
             self.pub_robot = self.create_publisher(robot_io.command_class(ctype), self.robot["topic"], topics.COMMAND_QOS)
         self.get_logger().info(f"robot mode: {ctype} commands on {self.robot['topic']}, one in flight, "
-                               f"time_from_start {self.robot['time_from_start']}s")
+                               f"at least {self.robot['time_from_start']}s per move, max_velocity "
+                               f"{command['max_velocity']} rad/s, ack_timeout {self.flow.ack_timeout:g}s")
 
-    def _send_robot(self, motor: np.ndarray) -> None:
+    def _send_robot(self) -> None:
         r = self.robot
+        move = self.motion.plan()
+        text = (f"command {self.sent_commands}: {r['type']} on {r['topic']}: "
+                + ", ".join(f"{n}={v:.4f}" for n, v in zip(self.desc.joint_names, move.target))
+                + "; " + move.describe(self.desc.joint_names))
         if self.dry_run:
-            self.get_logger().info(f"dry run: command {self.sent_commands}: {r['type']} on {r['topic']}: "
-                                   + ", ".join(f"{n}={v:.4f}" for n, v in zip(self.desc.joint_names, motor)))
+            self.get_logger().warning("dry run: " + text)   # warning: shown even at a quiet log level
             return
-        self.pub_robot.publish(robot_io.encode_command(motor, self.desc.joint_names, r["type"], r["time_from_start"]))
+        self.get_logger().debug(text)
+        self.pub_robot.publish(robot_io.encode_command(move.target, self.desc.joint_names, r["type"], move.duration))
+
+    def _check_start_pose(self) -> bool:
+        """Before the first command: the arm's pose must be known (live) and inside the box."""
+        if self.start_checked:
+            return True
+        if self.robot_pose is None:
+            if self.dry_run and time.monotonic() - self._robot_since < 3.0:
+                return False          # the bridge's first status (with the pose) may be on its way
+            if self.dry_run:
+                self.get_logger().warning("dry run: the arm's pose is unknown (no joint states via the bridge): "
+                                          "the first move is timed over the whole box")
+                self.start_checked = True
+            return self.dry_run
+        refusal = self.motion.check_start(self.robot_pose, self.robot["start_tolerance"], self.desc.joint_names)
+        if refusal:
+            self.get_logger().fatal(f"refusing to start: {refusal}")
+            self.done = True
+            self.finish(2)
+            return False
+        self.get_logger().info("start pose inside the box: " + ", ".join(
+            f"{n}={v:.4f}" for n, v in zip(self.desc.joint_names, self.robot_pose)))
+        self.start_checked = True
+        return True
+
+    def close(self) -> None:
+        """On any stop (Ctrl-C, the target reached, a failure), ask the controller to hold."""
+        if self.robot is None or self.dry_run or self.pub_robot is None:
+            return
+        if self.robot["type"] == "trajectory":
+            msg = robot_io.encode_hold(self.desc.joint_names)
+        elif self.robot_pose is not None:
+            msg = robot_io.encode_command(self.robot_pose, self.desc.joint_names, "forward")
+        else:
+            return
+        try:
+            self.pub_robot.publish(msg)
+            self.holds_sent += 1
+            self.pub_robot.wait_for_all_acked(rclpy_duration(1.0))
+            self.get_logger().info(f"hold sent to {self.robot['topic']}")
+        except Exception as exc:  # noqa: BLE001 - best effort at shutdown, said so
+            self.get_logger().error(f"could not send the hold to {self.robot['topic']}: {exc}")
 
     def on_sim_status(self, msg: DiagnosticArray) -> None:
         v = codecs.decode_metrics(msg, required=COUNTERS)
@@ -250,6 +197,12 @@ class ExplorerNode(SmNode):
         warning = self.flow.report({k: int(v[k]) for k in COUNTERS}, time.monotonic())
         if warning:
             self.get_logger().warning(warning)
+        if self.desc is not None and v.get("pose_known") == 1.0:
+            pose = [v.get(f"pose.{i}") for i in range(len(self.desc.joint_names))]
+            if all(x is not None and math.isfinite(x) for x in pose):
+                self.robot_pose = np.asarray(pose, dtype=np.float64)
+                if self.motion is not None and self.start_checked:
+                    self.motion.observe(self.robot_pose)
         if self.robot is not None and not self.dry_run and not self.done:
             self.tick()  # one command in flight: send the next as soon as the bridge reports this one
 
@@ -267,9 +220,12 @@ class ExplorerNode(SmNode):
 
     def counters(self) -> dict[str, float]:
         f = self.flow
-        return {"sent_messages": f.sent_messages, "sent_commands": f.sent_commands,
-                "acknowledged": f.total("messages"), "valid": f.total("valid"), "in_flight": f.in_flight,
-                "presumed_lost": f.lost_messages, "simulator_restarts": f.restarts}
+        out = {"sent_messages": f.sent_messages, "sent_commands": f.sent_commands,
+               "acknowledged": f.total("messages"), "valid": f.total("valid"), "in_flight": f.in_flight,
+               "presumed_lost": f.lost_messages, "simulator_restarts": f.restarts}
+        if self.robot is not None:
+            out.update({"dry_run": float(self.dry_run), "holds_sent": self.holds_sent})
+        return out
 
     def _publisher(self):
         if self.robot is not None:
@@ -285,6 +241,8 @@ class ExplorerNode(SmNode):
             return ""
         if not self.flow.seen:
             return "simulator status (simulator/status)"
+        if self.robot is not None and self.robot_pose is None and not self.start_checked:
+            return "the arm's start pose (joint states, via the bridge's status)"
         need = self.command_subscribers if self.robot is not None else self.subscribers
         matched = self._publisher().get_subscription_count()
         if matched < need:
@@ -314,6 +272,8 @@ class ExplorerNode(SmNode):
         if self.robot is not None:
             if self.pub_robot.get_subscription_count() < self.command_subscribers:
                 return
+            if not self._check_start_pose():
+                return
         elif self._publisher().get_subscription_count() < self.subscribers:
             return
         now = time.monotonic()
@@ -342,7 +302,7 @@ class ExplorerNode(SmNode):
                     return
                 self._budget -= n
             if self.robot is not None:
-                self._send_robot(self.sampler.sample(1)[0])
+                self._send_robot()
             elif self.per_message <= 1:
                 motor = self.sampler.sample(1)[0]
                 self.pub_single.publish(codecs.encode_motor_state(motor, self.desc.joint_names, self.now_ns()))
@@ -358,14 +318,19 @@ class ExplorerNode(SmNode):
         self._last_tick = now
         total = 2 * self.target if self.target else 20
         if self.sent_commands >= total:
-            self.get_logger().info(f"dry run done: {self.sent_commands} commands printed, none sent")
+            self.get_logger().warning(f"dry run done: {self.sent_commands} commands printed, none sent to the arm")
             self.done = True
             self._finish_at = now
             return
-        if self._budget >= 1.0:
+        if self._budget >= 1.0 and self._check_start_pose():
             self._budget -= 1.0
-            self._send_robot(self.sampler.sample(1)[0])
+            self._send_robot()
             self.flow.sent(1, now)
+
+
+def rclpy_duration(seconds: float):
+    from rclpy.duration import Duration
+    return Duration(seconds=seconds)
 
 
 def main() -> None:

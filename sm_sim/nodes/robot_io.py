@@ -42,8 +42,18 @@ def robot_world_description(cfg: RobotConfig) -> codecs.WorldDescription:
         motor_high=tuple(float(x) for x in cfg.high), sensation_kind=cfg.sensation_kind,
         sensation_size=cfg.sensation_size, exploration="robot",
         parameters={"command": {"topic": cfg.command_topic, "type": cfg.command_type,
-                                "time_from_start": cfg.time_from_start},
+                                "time_from_start": cfg.time_from_start,
+                                "max_velocity": _floats(cfg.max_velocity), "max_acceleration": _floats(cfg.max_acceleration),
+                                "max_step": _floats(cfg.max_step),
+                                "start_tolerance": _floats(cfg.position_tolerance),
+                                # the bridge reports every command within settle.timeout + sensation_timeout:
+                                # no report after this (and a margin) means the command was lost
+                                "ack_timeout": cfg.settle_timeout + cfg.sensation_timeout + 2.0},
                     "ground_truth": cfg.ground_truth is not None})
+
+
+def _floats(v) -> Optional[list]:
+    return None if v is None else [float(x) for x in v]
 
 
 # ------------------------------------------------------------------ commands
