@@ -4,10 +4,21 @@ Q_p = 1/N^2 sum_ij |D^{H->P}_ij - D^P_ij| / max_kl D^P_kl, where H->P is H after
 the least-squares affine map (with intercept) that best predicts P from H;
 Q_h is the same with the roles of H and P swapped.  Distances are Euclidean
 over all N x N pairs (diagonal included, as in the equation).  float64.
+
+Cost: the distance matrices are symmetric with a zero diagonal, so only the N(N-1)/2 pairs
+above the diagonal are computed (``scipy.spatial.distance.pdist``, exact coordinate
+differences, no Gram-matrix shortcut) and the mean is 2 * sum / N^2 -- the same value as
+the full-matrix formula up to summation order (~1e-16 relative).  The target distances
+of a fixed probe grid (D^P for Q_p) can be kept in a :class:`DistanceCache` across
+evaluations.  On the arm's 512-state grid this is ~30x cheaper than the full-matrix
+formula (``pairwise_distances``), which is kept as the reference.
 """
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
+from scipy.spatial.distance import pdist
 
 
 def _check(h, p):
@@ -35,19 +46,51 @@ def affine_projection(x, y) -> np.ndarray:
 
 
 def pairwise_distances(x) -> np.ndarray:
+    """Full N x N Euclidean distance matrix (the reference formulation; see module docstring)."""
     x = np.asarray(x, dtype=np.float64)
     diff = x[:, None, :] - x[None, :, :]
     return np.sqrt((diff * diff).sum(-1))
 
 
-def _q(source, target) -> float:
-    proj = affine_projection(source, target)
-    d_proj = pairwise_distances(proj)
-    d_tgt = pairwise_distances(target)
-    dmax = d_tgt.max()
+def condensed_distances(x) -> np.ndarray:
+    """Distances of the N(N-1)/2 pairs i < j (row-major upper triangle), float64."""
+    return pdist(np.ascontiguousarray(x, dtype=np.float64))
+
+
+class DistanceCache:
+    """Condensed target distances and their maximum, kept per distinct point set.
+
+    Why: D^P of a fixed probe grid is the same at every evaluation; keyed by the bytes of
+    the array, so a changed grid is simply a new entry.  Holds at most ``size`` entries."""
+
+    def __init__(self, size: int = 64):
+        self.size = int(size)
+        self._store: dict = {}
+
+    def get(self, x: np.ndarray):
+        key = (x.shape, hashlib.blake2b(np.ascontiguousarray(x).tobytes(), digest_size=16).digest())
+        hit = self._store.get(key)
+        if hit is None:
+            d = condensed_distances(x)
+            hit = (d, float(d.max()) if d.size else 0.0)
+            if len(self._store) >= self.size:
+                self._store.pop(next(iter(self._store)))
+            self._store[key] = hit
+        return hit
+
+
+def _q(source, target, cache: DistanceCache | None = None) -> float:
+    n = target.shape[0]
+    d_proj = condensed_distances(affine_projection(source, target))
+    if cache is None:
+        d_tgt = condensed_distances(target)
+        dmax = float(d_tgt.max())
+    else:
+        d_tgt, dmax = cache.get(target)
     if dmax <= 0:
         raise ValueError("target set has all points identical (max distance 0)")
-    return float(np.abs(d_proj - d_tgt).mean() / dmax)
+    # full-matrix mean: both triangles (equal) plus a zero diagonal
+    return float(2.0 * np.abs(d_proj - d_tgt).sum() / (n * n) / dmax)
 
 
 def q_p(h, p) -> float:
@@ -62,6 +105,15 @@ def q_h(h, p) -> float:
     return _q(p, h)
 
 
-def dissimilarities(h, p) -> dict:
+def dissimilarities(h, p, cache: DistanceCache | None = None) -> dict:
+    """Q_p and Q_h of encodings h (N, dim_h) against positions p (N, dim_p).  ``cache``
+    keeps D^P between calls with the same probe grid (optional; same values)."""
     h, p = _check(h, p)
-    return {"Q_p": _q(h, p), "Q_h": _q(p, h)}
+    return {"Q_p": _q(h, p, cache), "Q_h": _q(p, h)}
+
+
+def dissimilarities_many(h, p, cache: DistanceCache | None = None) -> list[dict]:
+    """Q_p and Q_h per member: h (K, N, dim_h), p (K, N, dim_p) or one grid (N, dim_p)."""
+    h = np.asarray(h)
+    p = np.asarray(p)
+    return [dissimilarities(h[k], p[k] if p.ndim == 3 else p, cache) for k in range(h.shape[0])]

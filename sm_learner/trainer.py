@@ -8,6 +8,7 @@ count (so its own LR schedule position), own normalisers, own early-stop flag.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -17,9 +18,10 @@ import numpy as np
 import torch
 
 from .data import FIELDS, ReplayBuffer, TransitionData, validate_arrays
-from .device import select_device
+from .device import apply_thread_policy, select_device
 from .errors import LearnerDataError, NotReadyError, TrainingDivergedError
-from .metrics import dissimilarities
+from .fused import FusedStep
+from .metrics import DistanceCache, dissimilarities_many
 from .model import SensorimotorNet
 from .normalization import Normalizer
 
@@ -66,9 +68,32 @@ def _sampler_rng(seed: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64([int(seed) & 0xFFFFFFFF, 0x5EED]))
 
 
+STEP_IMPLS = ("auto", "fused", "aten", "autograd")
+
+
+def _log(msg: str) -> None:
+    print(f"[sm_learner] {msg}", file=sys.stderr, flush=True)
+
+
+_logged: set = set()
+
+
 class Trainer:
+    """K independent networks trained in one batched computation (see the module docstring).
+
+    ``step_impl`` picks how a step's gradients are computed (all give the same loss curve
+    within float noise): ``"fused"`` the hand-written backward with compiled C kernels
+    (CPU float32; the default on CPU when a C compiler is there), ``"aten"`` the same
+    hand-written backward with ATen ops (bit-identical to autograd; the CPU fallback),
+    ``"autograd"`` torch.autograd on the model (the reference; the default on CUDA).
+    ``"auto"`` (default) picks as said; the env var ``SM_LEARNER_STEP`` overrides it.
+    ``threads``: torch CPU threads; None applies the one-thread-per-process default unless
+    the process already chose (see :func:`sm_learner.device.apply_thread_policy`).
+    """
+
     def __init__(self, config: TrainConfig, motor_dim: int, sensation_dim: int, members: int = 1,
-                 seeds: Sequence[int] | None = None, device=None):
+                 seeds: Sequence[int] | None = None, device=None, step_impl: str = "auto",
+                 threads: int | None = None):
         self.config = config
         self.motor_dim, self.sensation_dim = int(motor_dim), int(sensation_dim)
         self.members = int(members)
@@ -93,6 +118,38 @@ class Trainer:
         self._norm_t = None
         # fused Adam for the all-members-active case (see _adam); False -> always the masked path
         self.use_fused = hasattr(torch, "_fused_adam_") and self.device.type in ("cpu", "cuda")
+        if self.device.type == "cpu":
+            apply_thread_policy(threads)
+        self.step_impl = self._pick_step_impl(step_impl)
+        self._fused = FusedStep(self.model, use_kernels=self.step_impl == "fused") \
+            if self.step_impl in ("fused", "aten") else None
+        if self.step_impl == "fused" and self._fused.lib is None:  # kernels could not be built
+            self.step_impl = "aten"
+        self._distances = DistanceCache()
+        key = (self.step_impl, self.device.type)
+        if key not in _logged:
+            _logged.add(key)
+            from . import cpu_kernels
+            why = f" ({cpu_kernels.reason()})" if self.step_impl == "aten" and cpu_kernels.reason() else ""
+            _log(f"trainer step: {self.step_path}{why}, device {self.device}, "
+                 f"torch threads {torch.get_num_threads()}")
+
+    def _pick_step_impl(self, step_impl: str) -> str:
+        step_impl = os.environ.get("SM_LEARNER_STEP", "") or step_impl
+        if step_impl not in STEP_IMPLS:
+            raise ValueError(f"step_impl must be one of {STEP_IMPLS}, got {step_impl!r}")
+        if step_impl == "auto":
+            return "fused" if self.device.type == "cpu" else "autograd"
+        if step_impl == "fused" and self.device.type != "cpu":
+            return "aten"
+        return step_impl
+
+    @property
+    def step_path(self) -> str:
+        """Which step implementation runs, in words (for logs and benchmark records)."""
+        return {"fused": "hand-written backward + fused C kernels",
+                "aten": "hand-written backward, ATen ops",
+                "autograd": "torch.autograd"}[self.step_impl]
 
     # ------------------------------------------------------------------ normalisation
     def fit_normalization(self, m, s=None) -> None:
@@ -205,11 +262,13 @@ class Trainer:
         m_t1 = (m_t1 - mc) * ms
         s_t = (s_t - sc) * ss
         s_t1 = (s_t1 - sc) * ss
+        step_no = self.step_count + 1
+        active = ~self.stopped
+        if self._fused is not None:
+            return self._step_fused(m_t, s_t, m_t1, s_t1, step_no, active)
         pred = self.model(m_t, s_t, m_t1)
         loss = (pred - s_t1).pow(2).sum(-1).mean(-1)  # (K,)
         losses = loss.detach().cpu().numpy().astype(np.float64)
-        step_no = self.step_count + 1
-        active = ~self.stopped
         bad = active & ~np.isfinite(losses)
         if bad.any():
             raise TrainingDivergedError(
@@ -224,6 +283,33 @@ class Trainer:
             else:
                 total = loss[torch.as_tensor(idx, device=self.device)].sum()
             grads = torch.autograd.grad(total, self.params)
+            self._adam(grads, update)
+        self.member_steps[update] += 1
+        self.stopped |= newly
+        self.step_count = step_no
+        self.last_loss = losses
+        return losses
+
+    def _step_fused(self, m_t, s_t, m_t1, s_t1, step_no: int, active: np.ndarray) -> np.ndarray:
+        """The hand-written step: gradients for the members that will update, computed with the
+        loss in one pass.  A member can only be found stopped by this very step's loss, so the
+        gradient is computed for all active members and masked afterwards when one stops."""
+        weight = None if active.all() else torch.as_tensor(active, dtype=torch.float32, device=self.device)
+        loss = self._fused.loss_and_grads(m_t, s_t, m_t1, s_t1, weight)
+        losses = loss.cpu().numpy().astype(np.float64)
+        bad = active & ~np.isfinite(losses)
+        if bad.any():
+            raise TrainingDivergedError(
+                f"loss became non-finite at step {step_no} for member(s) {np.flatnonzero(bad).tolist()}",
+                step=step_no, members=np.flatnonzero(bad).tolist())
+        newly = active & (losses < self.config.stop_loss)
+        update = active & ~newly
+        if update.any():
+            grads = self._fused.grads
+            if newly.any():  # a member stopped on this step's loss: it gets no update
+                zero = torch.as_tensor(newly, device=self.device)
+                for g in grads:
+                    g[zero] = 0
             self._adam(grads, update)
         self.member_steps[update] += 1
         self.stopped |= newly
@@ -357,8 +443,7 @@ class Trainer:
         """Q_p and Q_h per member for a probe grid (positions (N, p) or (K, N, p))."""
         h = self.encode(motor_grid)
         h = h[None] if self.members == 1 else h
-        pos = np.asarray(positions)
-        return [dissimilarities(h[k], pos[k] if pos.ndim == 3 else pos) for k in range(self.members)]
+        return dissimilarities_many(h, positions, self._distances)
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
