@@ -159,7 +159,7 @@ def soak(world: str, transitions: int, period: float, log_path: str, bag_path: s
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, on_diag, topics.DIAGNOSTICS.qos)
     log = open(log_path, "ab")
     procs = {
-        "recorder": start("sm_learner.nodes.recorder", log, output=bag_path),
+        "recorder": start("sm_msgs_py.nodes.recorder", log, output=bag_path),
         "simulator": start("sm_sim.nodes.simulator", log, world=world, exploration="MMT", seed=0),
         "learner": start("sm_learner.nodes.learner", log, steps=10**9, warmup=1000, eval_every=500,
                          buffer_capacity=min(100_000, max(2000, transitions // 10))),

@@ -4,7 +4,7 @@
     python scripts/replay.py BAG [BAG ...] --out DIR --steps N [--seed S] [--dim-h D] [--members K]
                              [--eval-every E] [--resume]
 """
-from sm_learner.nodes.replay import main
+from sm_learner.experiment.replay import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -216,6 +216,7 @@ class SmNode(Node):
     """A project node: typed, ranged parameters with descriptions, rejection counter, diagnostics."""
 
     executor_threads = 1  # > 1: spin a MultiThreadedExecutor (explicit callback groups needed)
+    drain_s = 0.0  # after a stop signal, keep spinning this long (the recorder takes what already arrived)
 
     def __init__(self, name: str, diagnostics_period: float = 1.0) -> None:
         self._counted: list[CountingPublisher] = getattr(self, "_counted", [])
@@ -452,6 +453,9 @@ def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, t
         executor.add_node(node)
         while rclpy.ok() and not node.finished.is_set() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
+        deadline = time.monotonic() + node.drain_s
+        while rclpy.ok() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
         code = node.exit_code
     except ParameterError as exc:
         rclpy.logging.get_logger(exc.node).fatal(str(exc))

@@ -101,7 +101,7 @@ def test_relay_serves_the_graph_to_a_foxglove_client(tmp_path):
         start(node_cmd("sm_sim.nodes.simulator", world="arm", exploration="MMT", seed=5, markers_keepalive=0.5),
               tmp_path / "sim.log"),
         start(node_cmd("sm_learner.nodes.evaluator", publish_visualization="false"), tmp_path / "evaluator.log"),
-        start(node_cmd("sm_learner.nodes.foxglove_relay", port=0), tmp_path / "relay.log"),
+        start(node_cmd("sm_msgs_py.nodes.foxglove_relay", port=0), tmp_path / "relay.log"),
     ]
     try:
         log = tmp_path / "relay.log"

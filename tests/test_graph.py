@@ -112,7 +112,7 @@ def launch(run_dir: Path, *args: str, log: Path) -> subprocess.Popen:
     env = ros_env.child_env(None)
     env.pop("ROS_DOMAIN_ID", None)
     handle = open(log, "wb")
-    return subprocess.Popen([sys.executable, "-m", "sm_sim.nodes.launch", "--run-dir", str(run_dir), "--status-period", "1",
+    return subprocess.Popen([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir), "--status-period", "1",
                              *args], cwd=REPO, env=env, stdout=handle, stderr=subprocess.STDOUT,
                             start_new_session=True)
 

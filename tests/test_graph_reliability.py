@@ -50,7 +50,7 @@ def test_the_bag_holds_every_message_every_node_published(tmp_path):
                                  topics.MOTOR_COMMAND_BATCH, topics.JOINT_STATES, topics.SENSATION, topics.TRANSITIONS,
                                  topics.TRANSLATION, topics.ENCODING, topics.LEARNER_STATUS, topics.METRICS)}
     assert core <= set(published), sorted(published)
-    from sm_sim.nodes.launch_checks import STRICT_TOPICS
+    from sm_learner.experiment.checks import STRICT_TOPICS
     strict = {t.absolute for t in STRICT_TOPICS}
     not_recorded = summary["checks"]["bag_complete"]["not_recorded_before_match"]
     for topic in set(published) - early:
@@ -159,7 +159,7 @@ def test_faults_leave_every_node_running_and_the_run_honest(tmp_path, ros_node):
     bag_path = tmp_path / "faults.mcap"
     sim_args = node_cmd("sm_sim.nodes.simulator", world="discrete", exploration="MMT", seed=0)
     procs = {
-        "recorder": start(node_cmd("sm_learner.nodes.recorder", output=str(bag_path), flush_period=0.5),
+        "recorder": start(node_cmd("sm_msgs_py.nodes.recorder", output=str(bag_path), flush_period=0.5),
                           tmp_path / "recorder.log"),
         "simulator": start(sim_args, tmp_path / "sim.log"),
         "learner": start(node_cmd("sm_learner.nodes.learner", warmup=300, steps=10**9, eval_every=50),

@@ -25,7 +25,7 @@ TRANSITIONS, STEPS, EVAL_EVERY = 40000, 3000, 500
 def run_launcher(run_dir, exploration: str) -> dict:
     env = ros_env.child_env(None)
     env.pop("ROS_DOMAIN_ID", None)
-    out = subprocess.run([sys.executable, "-m", "sm_sim.nodes.launch", "--run-dir", str(run_dir), "--exploration", exploration,
+    out = subprocess.run([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir), "--exploration", exploration,
                           "--transitions", str(TRANSITIONS), "--steps", str(STEPS), "--seed", "0",
                           "-p", f"learner.eval_every={EVAL_EVERY}", "--status-period", "5"],
                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
@@ -81,7 +81,7 @@ def test_bag_holds_every_topic_with_expected_counts(runs):
 
 
 def test_recorded_bag_replays_offline(runs, tmp_path):
-    from sm_learner.nodes.replay import replay
+    from sm_learner.experiment.replay import replay
 
     run_dir, _ = runs["MMT"]
     result = replay([run_dir], tmp_path / "replay", steps=200, eval_every=100, progress=False,
@@ -100,7 +100,7 @@ def test_learner_node_resumes_from_its_checkpoint(tmp_path):
     ckpt = tmp_path / "shared_checkpoint.pt"
 
     def launch(run: str, steps: int, resume: bool) -> dict:
-        out = subprocess.run([sys.executable, "-m", "sm_sim.nodes.launch", "--run-dir", str(tmp_path / run),
+        out = subprocess.run([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(tmp_path / run),
                               "--transitions", "5000", "--steps", str(steps), "--nodes",
                               "simulator,learner,explorer", "-p", f"learner.checkpoint={ckpt}",
                               "-p", f"learner.resume={'true' if resume else 'false'}", "-p", "learner.eval_every=100",
@@ -127,7 +127,7 @@ def test_arm_worlds_run_through_the_graph(tmp_path, world, sensation_type, size)
     sensations have the world's type and size."""
     env = ros_env.child_env(None)
     env.pop("ROS_DOMAIN_ID", None)
-    out = subprocess.run([sys.executable, "-m", "sm_sim.nodes.launch", "--run-dir", str(tmp_path), "--world", world,
+    out = subprocess.run([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(tmp_path), "--world", world,
                           "--transitions", "3000", "--steps", "200", "--seed", "1", "-p", "learner.eval_every=100",
                           "-p", "learner.warmup=500"] + (["-p", "learner.dim_h=25"] if world == "arm_rgb" else []),
                          cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
@@ -155,7 +155,7 @@ def test_split_run_two_launchers_one_domain(tmp_path):
     import os
     env = ros_env.child_env(None)
     domain = os.environ["ROS_DOMAIN_ID"]  # this test run's private domain, shared by both sides
-    common = [sys.executable, "-m", "sm_sim.nodes.launch", "--domain-id", domain, "--transitions", "4000",
+    common = [sys.executable, "-m", "sm_learner.experiment.launch", "--domain-id", domain, "--transitions", "4000",
               "--steps", "300", "-p", "learner.eval_every=100", "-p", "learner.warmup=500", "--status-period", "5"]
     gpu = subprocess.Popen(common + ["--run-dir", str(tmp_path / "gpu"), "--nodes", "learner"], cwd=REPO, env=env,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -29,7 +29,7 @@ def test_recorder_writes_indexed_bag_of_raw_bytes(tmp_path, sig):
     procs = [pub]
     try:
         assert wait_for(lambda: _log_has(pub_log, "latched"), 30), pub_log.read_text()
-        rec = start(["-m", "sm_learner.nodes.recorder", "--ros-args", "-p", f"output:={out}"], rec_log)
+        rec = start(["-m", "sm_msgs_py.nodes.recorder", "--ros-args", "-p", f"output:={out}"], rec_log)
         procs.insert(0, rec)
         assert wait_for(lambda: _log_has(pub_log, "done"), 45), pub_log.read_text() + rec_log.read_text()
         assert wait_for(lambda: _log_has(rec_log, "recording /sm/sensation"), 5), rec_log.read_text()

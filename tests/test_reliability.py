@@ -18,8 +18,8 @@ from std_msgs.msg import String
 
 from sm_msgs_py import bag, codecs, topics
 from sm_msgs_py.reliability import SequenceTracker, per_topic, topic_key
-from sm_sim.nodes import launch_checks
-from sm_sim.nodes.explorer import FlowControl
+from sm_learner.experiment import checks as launch_checks
+from sm_sim.babbling import FlowControl
 from proc_util import REPO, reap
 
 
@@ -204,7 +204,7 @@ def test_bag_killed_at_random_moments_reads_to_the_last_chunk_and_repairs(tmp_pa
 
 
 def test_sm_bag_cli_repairs_a_folder_and_replay_reads_the_damaged_file(tmp_path):
-    from sm_learner.nodes.replay import load_bags
+    from sm_learner.experiment.replay import load_bags
 
     src = tmp_path / "run"
     src.mkdir()

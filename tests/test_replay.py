@@ -1,4 +1,4 @@
-"""Offline replay of recorded MCAP bags (sm_learner.nodes.replay / sm-replay)."""
+"""Offline replay of recorded MCAP bags (sm_learner.experiment.replay / sm-replay)."""
 import json
 import subprocess
 import sys
@@ -15,7 +15,7 @@ from sm_msgs_py.bag import BagWriter
 from sm_sim.nodes.simulator import world_description
 from sm_learner.data import TransitionData
 from sm_learner.history import read_history
-from sm_learner.nodes.replay import ReplayError, load_bags, main, replay
+from sm_learner.experiment.replay import ReplayError, load_bags, main, replay
 from sm_learner.trainer import TrainConfig, Trainer
 
 N_TRANSITIONS, PER_MESSAGE = 5000, 100
@@ -139,7 +139,7 @@ def test_deterministic_for_a_seed(bag, tmp_path):
 def test_resume_equals_uninterrupted(bag, tmp_path, monkeypatch):
     full = replay(bag, tmp_path / "full", STEPS, seed=1, eval_every=EVAL, **FAST)
     # Crash after the checkpoint of step 100, at the evaluation of step 150 (before its checkpoint).
-    import sm_learner.nodes.replay as rp
+    import sm_learner.experiment.replay as rp
     real = rp.History.log_trainer
 
     def crash(self, trainer, step, *a, **k):

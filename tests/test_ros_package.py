@@ -27,7 +27,7 @@ pytestmark = pytest.mark.integration
 def _launch(run_dir, namespace, *extra, log):
     env = ros_env.child_env(int(os.environ["ROS_DOMAIN_ID"]))  # an exported domain: both stacks in it
     handle = open(log, "wb")
-    return subprocess.Popen([sys.executable, "-m", "sm_sim.nodes.launch", "--run-dir", str(run_dir),
+    return subprocess.Popen([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir),
                              "--namespace", namespace, "--nodes", "recorder,simulator,learner,explorer",
                              "--transitions", "1500", "--status-period", "5", "-p", "learner.warmup=300",
                              "-p", "learner.eval_every=20", *extra],

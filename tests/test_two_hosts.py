@@ -79,7 +79,7 @@ def test_link_down_mid_run_loses_no_transition(tmp_path, two_hosts):
     learner = _start_in(a, ["-m", "sm_learner.nodes.learner", "--ros-args", "-p", "steps:=1000000000",
                             "-p", "warmup:=500", "-p", "eval_every:=200"], tmp_path / "learner.log")
     run_dir, log = tmp_path / "robot", tmp_path / "robot.log"
-    robot = _start_in(b, ["-m", "sm_sim.nodes.launch", "--run-dir", str(run_dir), "--status-period", "0.5",
+    robot = _start_in(b, ["-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir), "--status-period", "0.5",
                           "--domain-id", domain, "--discovery", "SUBNET", "--nodes", "recorder,simulator,explorer",
                           "--wait-for", "learner", "--transitions", "10000", "-p", "explorer.rate=4000"], log)
     procs = [robot, learner]

@@ -140,7 +140,7 @@ def recorded(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("visualization") / "run"
     env = ros_env.child_env(None)
     env.pop("ROS_DOMAIN_ID", None)
-    out = subprocess.run([sys.executable, "-m", "sm_sim.nodes.launch", "--run-dir", str(run_dir), "--world", "arm",
+    out = subprocess.run([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir), "--world", "arm",
                           "--seed", str(SEED), "--transitions", "3000", "--steps", "300", "-p", "learner.eval_every=100",
                           "-p", "learner.warmup=500", "-p", "simulator.markers_period=0.1", "--status-period", "5"],
                          cwd=REPO, env=env, capture_output=True, text=True, timeout=300)

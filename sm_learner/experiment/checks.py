@@ -12,13 +12,12 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
-from sm_msgs_py import topics
+from sm_msgs_py import graph, topics
 from sm_msgs_py.reliability import per_topic
 
-NODE_NAMES = {"recorder": "sm_recorder", "simulator": "sm_simulator", "learner": "sm_learner",
-              "evaluator": "sm_evaluator", "explorer": "sm_explorer"}
+NODE_NAMES = {n.key: n.ros_name for n in graph.NODES}
 # Nodes of a run (and the launcher's observer): any other publisher on the run's topics is foreign.
-OWN_NODE_NAMES = tuple(NODE_NAMES.values()) + ("sm_robot", "sm_fake_arm", "sm_foxglove", "sm_launch")
+OWN_NODE_NAMES = tuple(NODE_NAMES.values()) + (graph.LAUNCHER,)
 # Topics that carry messages before the explorer starts (periodic status): a recorder may miss the
 # first few of each publisher; the bag's sm_recorder metadata says exactly how many.
 EARLY_TOPICS = (topics.DIAGNOSTICS, topics.SIMULATOR_STATUS)
@@ -65,27 +64,21 @@ def refuse_impossible(config: Mapping[str, Any], nodes: list[str]) -> None:
 
 def explorer_readers(present: list[str]) -> int:
     """Readers the explorer's command publisher must match before its first command."""
-    return max(1, int("simulator" in present) + int("recorder" in present))
+    return max(1, graph.readers(topics.MOTOR_COMMAND_BATCH, present))
 
 
 def publisher_readiness(present: list[str], namespace: str = "/") -> dict[tuple[str, str], int]:
     """(node, topic) -> readers that node's publisher must have matched before exploring starts
-    (as the node itself reports it: a reader seen on the graph is not yet matched by the writer)."""
+    (as the node itself reports it: a reader seen on the graph is not yet matched by the writer).
+    Which publishers, and who reads them, come from the graph's node table."""
     need: dict[tuple[str, str], int] = {}
-
-    def add(node: str, topic: topics.Topic, *readers: str, launcher: bool = False) -> None:
-        if node not in present:
-            return
-        n = sum(1 for r in readers if r in present) + int(launcher)
-        if n:
-            need[(NODE_NAMES[node], _name(topic, namespace))] = n
-
-    add("simulator", topics.TRANSITIONS, "learner", "recorder")
-    for t in (topics.JOINT_STATES, topics.SENSATION, topics.TRANSLATION):
-        add("simulator", t, "recorder")
-    add("learner", topics.ENCODING, "evaluator", "recorder", launcher=True)
-    add("learner", topics.LEARNER_STATUS, "evaluator", "recorder", launcher=True)
-    add("evaluator", topics.METRICS, "recorder", launcher=True)
+    for node in graph.NODES:
+        if node.key not in present:
+            continue
+        for topic in node.ready:
+            n = graph.readers(topic, present, launcher=True)
+            if n:
+                need[(node.ros_name, _name(topic, namespace))] = n
     return need
 
 
@@ -100,9 +93,8 @@ def unmatched(need: Mapping[tuple[str, str], int], diagnostics: Mapping[str, Map
 
 
 # ---------------------------------------------------------------------- while it runs
-PROGRESS_KEYS = {"sm_simulator": ("commands",), "sm_learner": ("received", "step"),
-                 "sm_evaluator": ("evaluations",), "sm_explorer": ("sent_commands",)}
-STALL_ORDER = ("sm_learner", "sm_evaluator", "sm_explorer", "sm_simulator")
+PROGRESS_KEYS = {n.ros_name: n.progress for n in graph.NODES if n.progress}
+STALL_ORDER = tuple(graph.ros_name(k) for k in graph.STALL_ORDER)
 
 
 class StallWatch:

@@ -26,25 +26,15 @@ from typing import Any
 
 import yaml
 
-from sm_msgs_py import ros_env
+from sm_msgs_py import graph, ros_env
 
-from . import launch_checks
+from . import checks as launch_checks
 
-NODE_MODULES = {
-    "recorder": "sm_learner.nodes.recorder",
-    "simulator": "sm_sim.nodes.simulator",
-    "learner": "sm_learner.nodes.learner",
-    "evaluator": "sm_learner.nodes.evaluator",
-    "explorer": "sm_sim.nodes.explorer",
-    "foxglove": "sm_learner.nodes.foxglove_relay",
-    "robot": "sm_sim.nodes.robot",
-    "fake_arm": "sm_sim.nodes.fake_arm",
-}
-START_ORDER = ("recorder", "foxglove", "fake_arm", "simulator", "robot", "learner", "evaluator", "explorer")
-NODE_NAMES = {"recorder": "sm_recorder", "simulator": "sm_simulator", "learner": "sm_learner",
-              "evaluator": "sm_evaluator", "explorer": "sm_explorer", "foxglove": "sm_foxglove",
-              "robot": "sm_robot", "fake_arm": "sm_fake_arm"}
-ROBOT_NODES = ["recorder", "robot", "learner", "evaluator", "explorer"]
+# Derived from the graph's one node table (sm_msgs_py/graph.py).
+NODE_MODULES = {n.key: n.module for n in graph.NODES}
+START_ORDER = tuple(n.key for n in graph.NODES)
+NODE_NAMES = {n.key: n.ros_name for n in graph.NODES}
+ROBOT_NODES = list(graph.ROBOT_NODES)
 DEFAULT_CONFIG = Path(__file__).with_name("launch_default.yaml")
 REPO_BAGS = Path.cwd() / "bags"
 
@@ -70,7 +60,7 @@ def load_config(path: str | None) -> dict[str, Any]:
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="sm-launch", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("--config", help="YAML run config (defaults: sm_sim/nodes/launch_default.yaml)")
+    ap.add_argument("--config", help="YAML run config (defaults: sm_learner/experiment/launch_default.yaml)")
     ap.add_argument("--world", choices=("discrete", "arm", "arm_rgb"))
     ap.add_argument("--exploration", choices=("MTM", "MM", "MMT"))
     ap.add_argument("--seed", type=int, help="run seed; every node's seed derives from it")
@@ -360,7 +350,7 @@ def stop_all(procs: list[Proc], grace: float = 15.0, idle=None) -> None:
     publishes its last partial batch, then learner and evaluator, the recorder last, so it keeps
     the final messages); SIGKILL any that outlive ``grace``. ``idle()`` runs while waiting (the
     observer takes the nodes' final counters)."""
-    stages = (("explorer",), ("simulator", "robot"), ("fake_arm", "learner", "evaluator"), ("recorder", "foxglove"))
+    stages = graph.stop_stages()
     for stage in stages:
         group = [p for p in procs if p.name in stage and p.popen.poll() is None]
         for p in group:

@@ -456,7 +456,7 @@ def _supervise(pending, running, failed, out, mode, seed, trials, device, resume
     while pending or running:
         while pending and len(running) < jobs:
             c = pending.pop(0)
-            cmd = [sys.executable, "-m", "sm_learner.nodes.reproduce", "--cases", c.name, "--part", c.tag,
+            cmd = [sys.executable, "-m", "sm_learner.experiment.reproduce", "--cases", c.name, "--part", c.tag,
                    "--out", str(out),
                    "--seed", str(seed), "--summary", "none", "--threads", str(threads or 1)]
             cmd += {"paper": ["--paper"], "quick": ["--quick"]}.get(mode, [])

@@ -22,7 +22,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float32MultiArray
 from visualization_msgs.msg import MarkerArray
 
-from sm_msgs_py import codecs, topics
+from sm_msgs_py import codecs, graph, topics
 from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import Latched, SmNode, run
 
@@ -32,7 +32,7 @@ from sm_learner.visual import encoding_points, position_colours, projection_mark
 
 class EvaluatorNode(SmNode):
     def __init__(self) -> None:
-        super().__init__("sm_evaluator")
+        super().__init__(graph.ros_name("evaluator"))
         self.log_every = int(self.param("log_every", 1, "log one summary line every N evaluations", low=1,
                                         on_change=lambda v: setattr(self, "log_every", int(v))))
         self.ground_truth = bool(self.param("ground_truth", True, "probe positions will come (false: a robot "

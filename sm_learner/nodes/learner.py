@@ -21,7 +21,7 @@ import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float32MultiArray, String
 
-from sm_msgs_py import codecs, topics
+from sm_msgs_py import codecs, graph, topics
 from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import Latched, ParameterError, SmNode, run
 
@@ -33,7 +33,7 @@ SUBSCRIBED_TOPICS = (topics.TRANSITIONS.name, topics.PROBE_MOTOR.name, topics.WO
 
 class LearnerNode(SmNode):
     def __init__(self) -> None:
-        super().__init__("sm_learner")
+        super().__init__(graph.ros_name("learner"))
         p = self.param
         self.steps = int(p("steps", 10000, "training steps in all (the paper: 2e6)", low=1))
         decay = int(p("lr_decay_steps", 0, "steps of the linear learning-rate decay (0: the whole run; the paper: "

@@ -20,19 +20,19 @@ from typing import Any
 import foxglove
 from foxglove import Channel, Schema
 
-from sm_msgs_py import bag, topics
+from sm_msgs_py import bag, graph, topics
 from sm_msgs_py.node import SmNode, run
 
 from rclpy.qos import DurabilityPolicy  # noqa: E402  (after sm_msgs_py.node configured the ROS env)
 
-from sm_learner.nodes.recorder import adapt_qos, published_pending
+from sm_msgs_py.nodes.recorder import adapt_qos, published_pending
 
 DISCOVERY_PERIOD_S = 0.5
 
 
 class FoxgloveRelay(SmNode):
     def __init__(self) -> None:
-        super().__init__("sm_foxglove")
+        super().__init__(graph.ros_name("foxglove"))
         host = str(self.param("host", "127.0.0.1", "address the WebSocket server binds to (127.0.0.1: this machine only)"))
         port = int(self.param("port", 8765, "WebSocket port (0: any free port, logged at start)", low=0, high=65535))
         self.wanted = [str(t) for t in self.param("topics", [t.name for t in topics.ALL_TOPICS],

@@ -1,6 +1,6 @@
 """sm_recorder: record project topics to a rosbag2 bag folder, as rosbag2 would (raw CDR, full schemas).
 
-    python -m sm_learner.nodes.recorder --ros-args -p output:=bags/run1 [-p topics:="[sm/transitions, /b]"]
+    python -m sm_msgs_py.nodes.recorder --ros-args -p output:=bags/run1 [-p topics:="[sm/transitions, /b]"]
 
 ``output`` is a folder (``run_0.mcap`` + ``metadata.yaml``, see :mod:`sm_msgs_py.bag`) or a
 single ``.mcap`` file.
@@ -22,7 +22,6 @@ from __future__ import annotations
 import datetime
 import json
 import os
-import signal
 import sys
 import threading
 import time
@@ -32,17 +31,15 @@ from sm_msgs_py import ros_env
 
 ros_env.configure()
 
-import rclpy  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
-from sm_msgs_py import bag, codecs, topics  # noqa: E402
-from sm_msgs_py.reliability import SequenceTracker, topic_key  # noqa: E402
+from sm_msgs_py import bag, graph, topics  # noqa: E402
+from sm_msgs_py.node import SmNode, run  # noqa: E402
+from sm_msgs_py.reliability import topic_key  # noqa: E402
 
-NODE_NAME = "sm_recorder"
+NODE_NAME = graph.ros_name("recorder")
 DISCOVERY_PERIOD_S = 0.5
 DIAGNOSTICS_PERIOD_S = 1.0
 
@@ -89,9 +86,11 @@ def published_pending(node: Node, pending: set[str]) -> list[tuple[str, str, lis
     return out
 
 
-class Recorder(Node):
+class Recorder(SmNode):
+    drain_s = 0.3  # after a stop, take what already arrived before the bag is closed
+
     def __init__(self) -> None:
-        super().__init__(NODE_NAME)
+        super().__init__(NODE_NAME, diagnostics_period=DIAGNOSTICS_PERIOD_S)
         ro = dict(read_only=True)  # read once at start: a change later would mean nothing
         self.declare_parameter("output", default_output(), ParameterDescriptor(
             description="bag folder to write, as ros2 bag record does (<output>/run_0.mcap and metadata.yaml, "
@@ -114,7 +113,6 @@ class Recorder(Node):
         if not flush_period > 0:
             raise ValueError(f"{NODE_NAME}: parameter flush_period={flush_period}: must be > 0")
         self.writer = bag.BagWriter(self.output)
-        self.sequences = SequenceTracker()
         self.get_logger().info(f"recording {len(self.wanted)} topic(s) to {os.path.abspath(self.output)}")
         self._subs: dict[str, Any] = {}
         self._lock = threading.Lock()
@@ -127,9 +125,7 @@ class Recorder(Node):
                 self._subscribe(resolved, t.type, t.subscription_qos(1000), offered=t.qos)
             else:
                 self._pending.add(resolved)
-        self._diag_pub = self.create_publisher(codecs.DiagnosticArray, topics.DIAGNOSTICS.name, topics.DIAGNOSTICS.qos)
         self._discovery_timer = self.create_timer(DISCOVERY_PERIOD_S, self._discover)
-        self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_counters)
         self._flush_timer = self.create_timer(flush_period, self._flush)
         if self._pending:
             self.get_logger().info(f"waiting for the type of {sorted(self._pending)} on the graph")
@@ -217,28 +213,18 @@ class Recorder(Node):
                 counts[topic_key("matched", t)] = sub.get_publisher_count()
             except Exception:  # noqa: BLE001
                 pass
-        for t, n in self.sequences.gaps.items():
-            counts[topic_key("gaps", t)] = n
-        for t, n in self.sequences.missed_before_first.items():
-            counts[topic_key("missed_before_first", t)] = n
-        counts["gaps"] = sum(self.sequences.gaps.values())
+        # gaps and missed_before_first per topic: SmNode's reliability counters (same tracker)
         counts["messages_written"] = sum(self.writer.counts.values())
         counts["topics_recorded"] = len(self.writer.counts)
         counts["topics_pending"] = len(self._pending)
         return counts
-
-    def _publish_counters(self) -> None:
-        if self.writer.closed:
-            return
-        self._diag_pub.publish(codecs.encode_metrics(self.counters(), NODE_NAME, message=self.output,
-                                                     hardware_id="recorder", stamp_ns=time.time_ns()))
 
     def close(self) -> None:
         """Complete the bag (summary, indexes); idempotent."""
         if not self.writer.closed:
             report = self.completeness()
             try:
-                self.writer.add_metadata("sm_recorder", {k: json.dumps(v) for k, v in report.items()})
+                self.writer.add_metadata(NODE_NAME, {k: json.dumps(v) for k, v in report.items()})
             except ValueError:
                 pass  # a signal closed the writer in between
             self.writer.close()
@@ -251,35 +237,7 @@ class Recorder(Node):
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    stop = threading.Event()
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        stop.set()  # the spin loop ends within one spin period and closes the bag
-
-    ros_env.bind_to_parent()  # before rclpy.init: no DDS thread exists yet
-    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    try:
-        node = Recorder()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-        # Take what already arrived before closing.
-        deadline = time.monotonic() + 0.3
-        while rclpy.ok() and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.02)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for s, h in previous.items():
-            signal.signal(s, h)
-    return 0
+    return run(Recorder, args)
 
 
 if __name__ == "__main__":

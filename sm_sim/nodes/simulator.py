@@ -27,7 +27,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, String
 from visualization_msgs.msg import MarkerArray
 
-from sm_msgs_py import codecs, topics
+from sm_msgs_py import codecs, graph, topics
 from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import SmNode, run
 
@@ -68,7 +68,7 @@ def world_description(world, exploration: str) -> codecs.WorldDescription:
 
 class SimulatorNode(SmNode):
     def __init__(self) -> None:
-        super().__init__("sm_simulator")
+        super().__init__(graph.ros_name("simulator"))
         world_name = self.param("world", "discrete", "world: discrete | arm | arm_rgb",
                                 choices=("discrete", "arm", "arm_rgb"))
         seed = self.param("seed", 0, "seed of the world, the motor-independent translations and everything else",
