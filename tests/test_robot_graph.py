@@ -1,7 +1,8 @@
 """A real arm's path end to end: explorer -> sm-fake-arm -> sm-robot -> learner -> evaluator.
 
-Two small launcher runs, at the same time in two private ROS domains: an MMT-like scene and an
-MTM-like one. Every recorded transition's sensations must be the readings the fake arm produced at
+Two small launcher runs, at the same time in two private ROS domains: an MMT-like scene with the
+realistic arm (NaN velocities, split joint states, encoder noise, a skewed sensor clock, camera
+latency) and an MTM-like one with the ideal arm. Every recorded transition's sensations must be the readings the fake arm produced at
 those motor states in its scene (no mis-pairing), the bridge's counts must add up, and Q_p on the
 held-out visited states must be lower under MMT than under MTM.
 """
@@ -34,9 +35,16 @@ settle: {{position_tolerance: 0.01, velocity_threshold: 0.05, settle_time: 0.002
 ground_truth: {{topic: /tip_position, held_out: {HELD_OUT}}}
 transitions_per_message: 20
 """
+# The realistic arm (issue 17): position-only joint states (NaN velocities), split over two
+# messages, encoder noise, a sensor clock 20 ms ahead and 30 ms of camera latency. Stillness is
+# judged over a 60 ms hold of 100 Hz joint states (no finite difference of one noisy sample).
+REALISTIC = CONFIG.replace("settle_time: 0.002", "settle_time: 0.06")
+REALISTIC_ARM = ["-p", "fake_arm.position_only:=true", "-p", "fake_arm.split_joint_states:=true",
+                 "-p", "fake_arm.noise:=0.0005", "-p", "fake_arm.clock_offset:=0.02", "-p", "fake_arm.camera_latency:=0.03"]
+SCENES = {"MMT": ("realistic", REALISTIC, REALISTIC_ARM), "MTM": ("ideal", CONFIG, [])}
 
 
-def launch(run_dir, config, scene: str) -> subprocess.Popen:
+def launch(run_dir, config, scene: str, arm_args=()) -> subprocess.Popen:
     env = ros_env.child_env(None)
     env.pop("ROS_DOMAIN_ID", None)  # each launcher claims its own domain
     run_dir.mkdir(parents=True)
@@ -46,7 +54,8 @@ def launch(run_dir, config, scene: str) -> subprocess.Popen:
          "--transitions", str(TRANSITIONS), "--steps", str(STEPS), "--status-period", "10",
          "-p", "learner.warmup=200", "-p", "learner.eval_every=200", "-p", f"fake_arm.scene={scene}",
          "-p", "fake_arm.block_size=10", "-p", "fake_arm.joint_state_rate=100.0", "-p", "fake_arm.scan_rate=100.0",
-         "-p", f"fake_arm.range_max={RANGE_MAX}", "-p", f"recorder.topics={RECORDED}", "-p", f"fake_arm.translation_amplitude={AMPLITUDE}"],
+         "-p", f"fake_arm.range_max={RANGE_MAX}", "-p", f"recorder.topics={RECORDED}", "-p", f"fake_arm.translation_amplitude={AMPLITUDE}",
+         *[a.replace(":=", "=") for a in arm_args]],
         cwd=REPO, env=env, stdout=open(run_dir / "launch.log", "wb"), stderr=subprocess.STDOUT,
         start_new_session=True)
 
@@ -54,9 +63,11 @@ def launch(run_dir, config, scene: str) -> subprocess.Popen:
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("robot_graph")
-    config = base / "robot.yaml"
-    config.write_text(CONFIG)
-    procs = {scene: launch(base / scene, config, scene) for scene in ("MMT", "MTM")}
+    procs = {}
+    for scene, (kind, text, arm_args) in SCENES.items():
+        config = base / f"robot_{kind}.yaml"
+        config.write_text(text)
+        procs[scene] = launch(base / scene, config, scene, arm_args)
     try:
         for scene, p in procs.items():
             rc = p.wait(timeout=900)

@@ -607,3 +607,14 @@ def test_forward_commands_need_a_max_step():
     with pytest.raises(RobotConfigError, match="command.max_step=None: is required with command.type=forward"):
         config(command={"type": "forward"})
     assert config(command={"type": "forward", "max_step": 0.05}).max_step.tolist() == [0.05, 0.05]
+
+
+def test_fake_arm_follows_a_rest_to_rest_quintic_and_holds():
+    m = ArmMotion(np.zeros(1), move_time=0.1)
+    m.command(np.array([1.0]), now=0.0, duration=1.0, smooth=True)
+    for t, x in ((0.0, 0.0), (0.5, 0.5), (1.0, 1.0)):
+        np.testing.assert_allclose(m.state(t)[0], [x], atol=1e-12)
+    assert abs(m.state(1e-3)[1][0]) < 1e-4 and abs(m.state(1 - 1e-3)[1][0]) < 1e-4   # no velocity jump
+    np.testing.assert_allclose(m.state(0.5)[1], [1.875])                             # the quintic's peak
+    m.hold(0.5)
+    np.testing.assert_allclose(m.state(2.0)[0], [0.5]) and np.testing.assert_allclose(m.state(2.0)[1], [0.0])

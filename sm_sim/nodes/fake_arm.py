@@ -9,9 +9,19 @@ sensor-data QoS: best effort; ``inf`` where nothing is within ``range_max``; NaN
 arm world calls the sensor position invalid, inside an object or outside the room). Optional
 ground truth: the sensor's position (``/tip_position``, PointStamped) and the scene translation
 (``/scene_translation``, one message per change), which moves as an MM-, MMT- or MTM-like scene.
+
+A trajectory point with zero velocity and acceleration is followed as a rest-to-rest quintic (as
+joint_trajectory_controller does); a trajectory without points is a hold (the arm stops).
+
+Realistic options (what real drivers do, README "Connect your arm"): ``clock_offset`` (the
+sensor's clock runs that many seconds ahead of the joint states'), ``position_only`` (NaN
+velocities, as joint_state_broadcaster on position-only hardware), ``split_joint_states`` (the
+first joint in one message, the others in another), ``noise`` (encoder noise) and
+``camera_latency`` (each scan published that long after it was taken, stamped when taken).
 """
 from __future__ import annotations
 
+import collections
 import math
 
 import numpy as np
@@ -49,6 +59,14 @@ class FakeArmNode(SmNode):
         amplitude = float(p("translation_amplitude", 12.0, "side of the square the scene translations are drawn in",
                              low=1e-6))
         extra = str(p("extra_joint", "gripper_joint", "an extra joint in /joint_states ('' = none)"))
+        self.clock_offset_ns = int(round(1e9 * float(p(
+            "clock_offset", 0.0, "seconds the sensor's clock (scan and tip stamps) runs ahead of the joint states'",
+            low=-3600.0, high=3600.0))))
+        self.position_only = bool(p("position_only", False, "joint states with NaN velocities (position-only "
+                                    "hardware under joint_state_broadcaster)"))
+        self.split = bool(p("split_joint_states", False, "publish the first joint and the others in two messages"))
+        self.camera_latency = float(p("camera_latency", 0.0, "seconds between taking a scan and publishing it "
+                                      "(stamped when taken)", low=0.0, high=10.0))
         try:
             self.world = make_world("arm", seed, translation_amplitude=amplitude)
             self.scene = SceneSchedule(self.world, scene, seed, block_size=block)
@@ -68,6 +86,7 @@ class FakeArmNode(SmNode):
         self.motion = ArmMotion(np.zeros(len(self.names)), self.move_time)
         self.commands = 0
         self._cache: tuple | None = None
+        self._delayed: collections.deque = collections.deque()   # (publish at ns, scan, tip)
         self.pub_js = self.create_publisher(JointState, topics.ROBOT_JOINT_STATES, topics.COMMAND_QOS)
         self.pub_scan = self.create_publisher(LaserScan, topics.ROBOT_SCAN, topics.SENSOR_QOS)
         self.pub_tip = self.create_publisher(PointStamped, topics.ROBOT_TIP, topics.SENSOR_QOS)
@@ -83,12 +102,19 @@ class FakeArmNode(SmNode):
         self._publish_scene(self.now_ns())
         self.get_logger().info(f"fake arm: {self.traj_topic} / {self.fwd_topic}, joints {self.names} "
                                f"(published as {order}), scene {scene}, move_time {self.move_time}s, "
-                               f"joint states {js_rate:g}/s, scans {scan_rate:g}/s; room: {self.world.describe()}")
+                               f"joint states {js_rate:g}/s, scans {scan_rate:g}/s; clock_offset "
+                               f"{self.clock_offset_ns * 1e-9:g}s, position_only {self.position_only}, split "
+                               f"{self.split}, noise {self.noise:g}, camera_latency {self.camera_latency:g}s; "
+                               f"room: {self.world.describe()}")
 
     def now_s(self) -> float:
         return self.now_ns() * 1e-9
 
     def on_command(self, msg) -> None:
+        if robot_io.is_hold(msg):
+            self.motion.hold(self.now_s())
+            self.get_logger().info("hold: stopped")
+            return
         target, duration = robot_io.decode_command(msg, self.names)
         out = (target < self.low) | (target > self.high)
         if out.any():
@@ -99,7 +125,8 @@ class FakeArmNode(SmNode):
         if self.scene.before_command(self.commands):
             self._publish_scene(now)
         self.commands += 1
-        self.motion.command(target, now * 1e-9, duration)
+        smooth = isinstance(msg, JointTrajectory) and len(msg.points[-1].velocities) == len(self.names)
+        self.motion.command(target, now * 1e-9, duration, smooth=smooth)
 
     def _publish_scene(self, stamp: int) -> None:
         if self.publish_scene:
@@ -109,9 +136,18 @@ class FakeArmNode(SmNode):
         stamp = self.now_ns()
         pos, vel = self.motion.state(stamp * 1e-9)
         pos = pos + self.rng.normal(0.0, self.noise, pos.shape) if self.noise > 0 else pos
+        if self.position_only:
+            vel = np.full_like(vel, np.nan)
         p = [float(pos[i]) if i >= 0 else 0.02 for i in self.order]
         v = [float(vel[i]) if i >= 0 else 0.0 for i in self.order]
-        self.pub_js.publish(robot_io.encode_joint_state(self.published_names, p, v, stamp))
+        if not self.split:
+            self.pub_js.publish(robot_io.encode_joint_state(self.published_names, p, v, stamp))
+            return
+        first = self.published_names.index(self.names[0])
+        rest = [k for k in range(len(p)) if k != first]
+        self.pub_js.publish(robot_io.encode_joint_state([self.names[0]], [p[first]], [v[first]], stamp))
+        self.pub_js.publish(robot_io.encode_joint_state([self.published_names[k] for k in rest], [p[k] for k in rest],
+                                                        [v[k] for k in rest], stamp))
 
     def reading(self, pos: np.ndarray) -> np.ndarray:
         """The scan the arm's sensor gives at joint positions ``pos`` in the current scene."""
@@ -125,11 +161,17 @@ class FakeArmNode(SmNode):
         return r
 
     def publish_scan(self) -> None:
-        stamp = self.now_ns()
-        pos, _ = self.motion.state(stamp * 1e-9)
-        self.pub_scan.publish(robot_io.encode_scan(self.reading(pos), stamp, self.range_max))
-        if self.publish_tip:
-            self.pub_tip.publish(robot_io.encode_point(self.world.sensor_position(pos[None, :])[0], stamp))
+        now = self.now_ns()
+        pos, _ = self.motion.state(now * 1e-9)
+        stamp = now + self.clock_offset_ns        # the sensor's own clock
+        scan = robot_io.encode_scan(self.reading(pos), stamp, self.range_max)
+        tip = robot_io.encode_point(self.world.sensor_position(pos[None, :])[0], stamp) if self.publish_tip else None
+        self._delayed.append((now + int(self.camera_latency * 1e9), scan, tip))
+        while self._delayed and self._delayed[0][0] <= now:
+            _, scan, tip = self._delayed.popleft()
+            self.pub_scan.publish(scan)
+            if tip is not None:
+                self.pub_tip.publish(tip)
 
     def counters(self) -> dict[str, float]:
         return {"commands": self.commands}
