@@ -1,0 +1,104 @@
+"""sm-mujoco-arm as a robot: joint states with velocities, a best-effort scan that is MuJoCo's reading
+at the measured joints, the tip as ground truth, interpolated trajectories with real settling."""
+from __future__ import annotations
+
+import array
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+rclpy = pytest.importorskip("rclpy")
+
+from builtin_interfaces.msg import Duration  # noqa: E402
+from geometry_msgs.msg import PointStamped  # noqa: E402
+from sensor_msgs.msg import JointState, LaserScan  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
+
+from sm_msgs_py import topics  # noqa: E402
+from sm_sim import make_world  # noqa: E402
+from proc_util import reap, start  # noqa: E402
+
+pytestmark = pytest.mark.integration
+NAMES = ["joint1", "joint2", "joint3", "joint4"]
+
+
+def spin(node, predicate, timeout):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.02)
+        if predicate():
+            return True
+    return bool(predicate())
+
+
+def test_mujoco_arm_node_moves_settles_and_reads(tmp_path):
+    log = tmp_path / "mujoco_arm.log"
+    proc = start(["-m", "sm_sim.nodes.mujoco_arm", "--ros-args", "-p", "seed:=3", "-p", "scene:=MTM"], log)
+    rclpy.init()
+    node = rclpy.create_node("test_mujoco_arm")
+    got = {"js": [], "scan": [], "tip": [], "scene": []}
+    node.create_subscription(JointState, topics.ROBOT_JOINT_STATES, got["js"].append, topics.COMMAND_QOS)
+    node.create_subscription(LaserScan, topics.ROBOT_SCAN, got["scan"].append, topics.SENSOR_QOS)
+    node.create_subscription(PointStamped, topics.ROBOT_TIP, got["tip"].append, topics.SENSOR_QOS)
+    node.create_subscription(PointStamped, topics.ROBOT_SCENE, got["scene"].append, topics.HISTORY_QOS)
+    traj = node.create_publisher(JointTrajectory, "/arm_controller/joint_trajectory", topics.COMMAND_QOS)
+    fwd = node.create_publisher(Float64MultiArray, "/arm_controller/commands", topics.COMMAND_QOS)
+    try:
+        assert spin(node, lambda: got["js"] and got["scan"] and got["tip"] and got["scene"]
+                    and node.count_subscribers("/arm_controller/joint_trajectory") >= 1, 90), log.read_text()
+        world = make_world("mujoco_arm", 3)
+        js = got["js"][-1]
+        assert list(js.name) == NAMES and len(js.velocity) == 4
+        q0 = np.array(js.position)                                           # held at zero, stretched out:
+        assert abs(q0[0]) < 1e-6 and -0.04 < q0[1] < -0.005                  # the shoulder sags under gravity
+        # a rest-to-rest quintic (the bridge's command, joints in another order): it moves, then settles
+        target = np.array([0.8, 0.3, -0.6, 0.4])
+        order = [2, 0, 3, 1]
+        zeros = array.array("d", [0.0] * 4)
+        msg = JointTrajectory(joint_names=[NAMES[i] for i in order], points=[JointTrajectoryPoint(
+            positions=array.array("d", target[order]), velocities=zeros, accelerations=zeros,
+            time_from_start=Duration(sec=0, nanosec=600_000_000))])
+        n_scene = len(got["scene"])
+        traj.publish(msg)
+        assert spin(node, lambda: len(got["scene"]) > n_scene, 10)            # MTM: the room moved first
+        moving = []
+
+        def settled():
+            if not got["js"]:
+                return False
+            m = got["js"][-1]
+            q, v = np.array(m.position), np.array(m.velocity)
+            moving.append(np.abs(v).max())
+            return np.all(np.abs(q - target) < [0.01, 0.04, 0.03, 0.02]) and np.abs(v).max() < 0.05
+        assert spin(node, settled, 20), (got["js"][-1], log.read_text()[-2000:])
+        assert max(moving) > 0.5                                            # it really moved
+        # hold still a moment; the latest scan and tip are MuJoCo's readings at the measured joints
+        got["scan"].clear(), got["tip"].clear()
+        assert spin(node, lambda: len(got["scan"]) >= 3 and len(got["tip"]) >= 3, 10)
+        q = np.array(got["js"][-1].position)
+        t = np.array([got["scene"][-1].point.x, got["scene"][-1].point.y])
+        tip = got["tip"][-1].point
+        np.testing.assert_allclose([tip.x, tip.y, tip.z], world.sensor_position(q)[0], atol=5e-3)
+        s, ok = world.sense(q, t)
+        r = np.array(got["scan"][-1].ranges, dtype=np.float64)
+        assert ok[0] == bool(np.all(np.isfinite(r) | np.isinf(r))) and len(r) == 16
+        if ok[0]:
+            expect = np.where(s[0] >= world.max_range, np.inf, s[0])
+            fin = np.isfinite(expect)
+            assert np.median(np.abs(r[fin] - expect[fin])) < 5e-3
+        # a forward command steps the reference: the arm overshoots on its way
+        n_scene = len(got["scene"])
+        fwd.publish(Float64MultiArray(data=array.array("d", [0.3, 0.3, -0.6, 0.4])))
+        peak = []
+        spin(node, lambda: peak.append(got["js"][-1].position[0]) or False, 1.5)
+        assert min(peak) < 0.3 - 0.01                                        # past 0.3 on the way down from 0.8
+        assert abs(got["js"][-1].position[0] - 0.3) < 0.01
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        reap([proc])
+    text = log.read_text()
+    assert "Traceback" not in text, text[-3000:]
