@@ -71,7 +71,30 @@ def main(argv=None) -> int:
         sys.stdout.flush()
     print(f"{load()} (after); {n} batched and {n_naive} naive samples per row, {w.n_rays} rays, "
           f"{len(w.objects)} objects (seed {args.seed})")
+    print(f"robot (sm-mujoco-arm's physics, timestep {robot_timestep(w)} s): real-time factor "
+          f"{robot_rtf(w, 2.0 if args.quick else 20.0, args.seed):.0f}x (babbling quintic moves, a scan every "
+          f"20 ms; the node itself runs at 1x on its clock)")
     return 0
+
+
+def robot_timestep(world) -> float:
+    return float(world.model.opt.timestep)
+
+
+def robot_rtf(world, sim_seconds: float, seed: int) -> float:
+    """Simulated seconds per wall second of MujocoArmRobot under babbling 1 s quintic moves."""
+    from sm_sim.worlds.mujoco_robot import MujocoArmRobot
+    rng = np.random.default_rng(seed)
+    robot = MujocoArmRobot(world)
+    n = world.n_motors
+    t0 = time.perf_counter()
+    while robot.time < sim_seconds:
+        robot.command(robot.time, [(1.0, world.sample_motor(rng, 1)[0], np.zeros(n), np.zeros(n))])
+        end = robot.time + 1.5
+        while robot.time < end:
+            robot.advance(robot.time + 0.02)
+            robot.scan()
+    return robot.time / (time.perf_counter() - t0)
 
 
 if __name__ == "__main__":
