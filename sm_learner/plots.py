@@ -130,7 +130,7 @@ def _axes(fig, n, i, dim):
     return fig.add_subplot(1, n, i, projection="3d") if dim >= 3 else fig.add_subplot(1, n, i)
 
 
-def plot_paper_projection(motor, h, p, out_png, title: str | None = None, svg: bool = True) -> Path:
+def plot_paper_projection(motor, h, p, out_png, title: str | None = None, svg: bool = False) -> Path:
     """The paper's projection figure for one trial, three panels: the regular motor sampling
     (normalised to [-1, 1]), the encoding h with the positions p projected into H, and the
     positions p with h projected into P (error lines join each projection to its target)."""
@@ -156,7 +156,7 @@ def plot_paper_projection(motor, h, p, out_png, title: str | None = None, svg: b
     return _save(fig, out_png, title, svg)
 
 
-def plot_spread(hs, ps, labels, out_png, title: str | None = None, svg: bool = True) -> Path:
+def plot_spread(hs, ps, labels, out_png, title: str | None = None, svg: bool = False) -> Path:
     """Several trials side by side: h in H space (top) and h projected into P (bottom)."""
     n = len(hs)
     fig = plt.figure(figsize=(4 * n, 7.5))

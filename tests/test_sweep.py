@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from proc_util import REPO
-from sm_learner.nodes import reproduce as rp
+from sm_learner.experiment import reproduce as rp
 
 CASES = tuple(rp.schedule("quick"))
 
@@ -52,9 +52,9 @@ def test_quick_mode_runs_every_case_and_writes_results(quick_run):
     figs = out / "figures"
     for name in CASES:
         assert (figs / f"{name}_curves.png").stat().st_size > 5000
-        assert (figs / f"{name}_curves.svg").stat().st_size > 5000
+    assert not list(figs.glob("*.svg"))  # SVG only on request (--svg): they weigh megabytes
     for r in ("MTM", "MM", "MMT"):
-        assert (figs / f"arm_projection_{r}.svg").exists() and (figs / f"discrete_projection_{r}.png").exists()
+        assert (figs / f"arm_projection_{r}.png").exists() and (figs / f"discrete_projection_{r}.png").exists()
     assert (figs / "arm_spread_MMT.png").exists() and (figs / "arm_rgb_h25_projection_MMT.png").exists()
 
 

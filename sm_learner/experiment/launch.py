@@ -29,6 +29,7 @@ import yaml
 from sm_msgs_py import graph, ros_env
 
 from . import checks as launch_checks
+from .outputs import write_json
 
 # Derived from the graph's one node table (sm_msgs_py/graph.py).
 NODE_MODULES = {n.key: n.module for n in graph.NODES}
@@ -542,7 +543,7 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
         summary["robot"] = robot_summary(config, sim)
         if q_unavailable(config):
             summary["final"]["Q"] = "unavailable: the robot config names no ground-truth source"
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    write_json(run_dir / "summary.json", summary, default=float)
     return summary
 
 

@@ -33,7 +33,6 @@ import logging
 import math
 import os
 import sys
-import tempfile
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -50,6 +49,7 @@ from ..data import TransitionData
 from ..errors import CheckpointError, LearnerDataError, TrainingDivergedError
 from ..history import History, truncate_history
 from ..trainer import TrainConfig, Trainer
+from .outputs import write_json
 
 __all__ = ["BagContents", "ReplayError", "ReplayWarning", "load_bags", "main", "replay"]
 
@@ -270,11 +270,7 @@ def _clean(x):
 
 
 def _write_json(path: Path, obj: dict) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(_clean(obj), f, indent=2, sort_keys=True, allow_nan=False)
-        f.write("\n")
-    os.replace(tmp, path)
+    write_json(path, _clean(obj), indent=2, sort_keys=True, allow_nan=False)
 
 
 def _truncate_history(path: Path, from_step: int) -> None:

@@ -18,7 +18,7 @@ seed are all ``seed + k`` (so the three regimes of a trial explore the same room
 Output (``--out``, default ``runs/reproduce``): per case ``<case>/<regime>.csv`` (history,
 member = trial), ``<case>/result.json``, ``<case>/final.npz`` (probe grid, positions and final
 encodings of every trial), ``<case>/checkpoint.pt`` while it runs; figures under
-``figures/`` (PNG and SVG) and ``results.md`` (table beside the paper, time per case, machine,
+``figures/`` (PNG; SVG too with ``--svg``) and ``results.md`` (table beside the paper, time per case, machine,
 one-sided Mann-Whitney U verdicts). A second call with the same options resumes: finished
 cases are kept, an interrupted case continues from its last checkpoint.
 """
@@ -45,6 +45,7 @@ from ..data import TransitionData
 from ..history import History, truncate_history
 from ..metrics import dissimilarities
 from ..trainer import TrainConfig, Trainer
+from .outputs import write_atomic, write_json
 
 # Per (case, regime) part: every regime of a case trains as its own batched Trainer (its trials
 # batched), so parts can run in parallel processes (--jobs) and resume independently.
@@ -244,7 +245,7 @@ def run_case(case: Case, out: Path, seed: int, progress: Progress, device: str |
         qs = evaluate(tr, step, losses)
         tr.save(ckpt)
         now = time.time()
-        meta_path.write_text(json.dumps({"config": key, "train_s": prior_s + now - t_train}))
+        write_json(meta_path, {"config": key, "train_s": prior_s + now - t_train}, indent=None)
         rate = (step - mark["step"]) * len(members) / max(now - mark["t"], 1e-9)
         qtxt = " ".join(f"{r} {np.mean([q['Q_p'] for q, (rr, _) in zip(qs, members) if rr == r]):.4f}"
                         for r in case.regimes)
@@ -279,7 +280,7 @@ def run_case(case: Case, out: Path, seed: int, progress: Progress, device: str |
             "discarded_fraction": [discards[i] for i in idx],
             "stopped": int(sum(bool(trainer.stopped[i]) for i in idx)),
         }
-    result_path.write_text(json.dumps(result, indent=1))
+    write_json(result_path, result, indent=1)
     for p in (ckpt, meta_path):
         if p.exists():
             p.unlink()
@@ -368,8 +369,10 @@ def results_markdown(cases: list[Case], results: dict[str, dict], mode: str, alp
 
 
 # ---------------------------------------------------------------------------------- figures
-def _figure_tasks(cases: list[Case], results: dict[str, dict], out: Path, fig_dir: Path) -> list[tuple]:
-    """(plot function name, args, kwargs) for every figure of the finished parts."""
+def _figure_tasks(cases: list[Case], results: dict[str, dict], out: Path, fig_dir: Path,
+                  svg: bool = False) -> list[tuple]:
+    """(figure kind, args, kwargs) for every figure of the finished parts (PNG; SVG beside it
+    when asked: SVGs of dense scatter plots weigh megabytes, so they are not made by default)."""
     tasks = []
     for c in cases:
         if c.name not in results:
@@ -377,39 +380,40 @@ def _figure_tasks(cases: list[Case], results: dict[str, dict], out: Path, fig_di
         cdir = out / c.name
         done = [r for r in c.regimes if r in results[c.name]["regimes"]]
         tasks.append(("plot_curves", ({r: cdir / f"{r}.csv" for r in done}, fig_dir / f"{c.name}_curves.png"),
-                      {"title": f"{c.name}: mean ± std over {c.trials} trials", "svg": True}))
+                      {"title": f"{c.name}: mean ± std over {c.trials} trials", "svg": svg}))
         for r in done:
-            tasks.append(("_projection_figure", (cdir / FINAL.format(r), fig_dir, c.name, r), {}))
+            tasks.append(("projection", (cdir / FINAL.format(r), fig_dir, c.name, r), {"svg": svg}))
     return tasks
 
 
-def _projection_figure(final: Path, fig_dir: Path, name: str, regime: str) -> list[Path]:
+def _projection_figure(final: Path, fig_dir: Path, name: str, regime: str, svg: bool = False) -> list[Path]:
     from ..plots import plot_paper_projection, plot_spread
 
     fin = np.load(final)
     q = dissimilarities(fin["h"][0], fin["positions"][0])
     files = [plot_paper_projection(fin["grid"][0], fin["h"][0], fin["positions"][0],
                                    fig_dir / f"{name}_projection_{regime}.png",
-                                   title=f"{name} {regime}, trial 0: Q_p {q['Q_p']:.4f}, Q_h {q['Q_h']:.4f}")]
+                                   title=f"{name} {regime}, trial 0: Q_p {q['Q_p']:.4f}, Q_h {q['Q_h']:.4f}", svg=svg)]
     if regime == "MMT":
         n = min(4, len(fin["h"]))
         files.append(plot_spread(list(fin["h"][:n]), list(fin["positions"][:n]),
                                  [f"trial {k}" for k in fin["trials"][:n]], fig_dir / f"{name}_spread_MMT.png",
-                                 title=f"{name} MMT: several trials side by side (the paper's spread solutions)"))
+                                 title=f"{name} MMT: several trials side by side (the paper's spread solutions)", svg=svg))
     return files
 
 
 def _figure(task: tuple):
-    from .. import plots
+    from ..plots import plot_curves
 
-    fn, args, kwargs = task
-    return (globals().get(fn) or getattr(plots, fn))(*args, **kwargs)
+    kind, args, kwargs = task
+    return {"plot_curves": plot_curves, "projection": _projection_figure}[kind](*args, **kwargs)
 
 
-def make_figures(cases: list[Case], results: dict[str, dict], out: Path, fig_dir: Path, jobs: int = 1) -> None:
+def make_figures(cases: list[Case], results: dict[str, dict], out: Path, fig_dir: Path, jobs: int = 1,
+                 svg: bool = False) -> None:
     """Every figure of the finished parts; with ``jobs`` > 1 in that many worker processes (each
     in its own session, like the training parts)."""
-    tasks = _figure_tasks(cases, results, out, fig_dir)
+    tasks = _figure_tasks(cases, results, out, fig_dir, svg)
     if jobs <= 1:
         for t in tasks:
             _figure(t)
@@ -478,7 +482,7 @@ def _supervise(pending, running, failed, out, mode, seed, trials, device, resume
 def run(case_names: list[str] | None = None, out: Path | str = "runs/reproduce", mode: str = "default",
         seed: int = 0, trials: int | None = None, device: str | None = None, resume: bool = True,
         progress: bool = True, figures: bool = True, jobs: int = 1, threads: int = 0,
-        summary: bool = True, part: str | None = None, scale: float = 1.0) -> dict:
+        summary: bool = True, part: str | None = None, scale: float = 1.0, svg: bool = False) -> dict:
     """Run (or resume) the chosen cases; returns {case: result}. Writes results.md and figures
     (unless ``summary`` is false: a child of a parallel run leaves them to its parent)."""
     out = Path(out)
@@ -508,12 +512,20 @@ def run(case_names: list[str] | None = None, out: Path | str = "runs/reproduce",
     finally:
         results = {n: merge_parts(rs) for n, rs in results.items()}
         if summary:
-            (out / "results.md").write_text(results_markdown(cases, results, mode))
+            write_atomic(out / "results.md", results_markdown(cases, results, mode))
             if figures and results:
                 prog.say("figures ...")
-                make_figures(cases, results, out, out / "figures", jobs)
+                make_figures(cases, results, out, out / "figures", jobs, svg)
     prog.say(f"done in {_fmt_s(time.time() - prog.t0)}; {out / 'results.md'}")
     return results
+
+
+def default_jobs() -> int:
+    """One process per core this process may run on (never oversubscribed: each trains with one thread)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -531,12 +543,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     ap.add_argument("--fresh", action="store_true", help="ignore finished cases and checkpoints in --out")
     ap.add_argument("--no-figures", action="store_true")
-    ap.add_argument("--jobs", type=int, default=1, help="cases run at a time, each in its own process")
+    ap.add_argument("--svg", action="store_true", help="also write each figure as SVG (large: megabytes each)")
+    ap.add_argument("--jobs", type=int, default=default_jobs(),
+                    help="parts run at a time, each in its own process (default: the CPU cores this process may use)")
     ap.add_argument("--summary", default="all", choices=("all", "none"), help=argparse.SUPPRESS)
     ap.add_argument("--part", default=None, help=argparse.SUPPRESS)   # one regime of one case (--jobs child)
     ap.add_argument("--out", default="runs/reproduce")
-    # Former sweep options, kept so old command lines keep working.
-    ap.add_argument("--worlds", default="", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.paper and args.quick:
         ap.error("--paper and --quick exclude each other")
@@ -548,12 +560,12 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--trials={args.trials}: need at least 2 (the statistics compare trials)")
     if args.threads:
         torch.set_num_threads(args.threads)
-    names = [n.strip() for n in (args.cases or args.worlds).split(",") if n.strip()] or None
+    names = [n.strip() for n in args.cases.split(",") if n.strip()] or None
     mode = "paper" if args.paper else "quick" if args.quick else "default"
     try:
         run(names, args.out, mode, args.seed, args.trials, args.device, resume=not args.fresh,
             figures=not args.no_figures, jobs=args.jobs, threads=args.threads, summary=args.summary == "all",
-            part=args.part, scale=args.scale)
+            part=args.part, scale=args.scale, svg=args.svg)
     except ValueError as exc:
         print(f"sm-reproduce: {exc}", file=sys.stderr)
         return 2
