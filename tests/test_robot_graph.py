@@ -78,16 +78,18 @@ def runs(tmp_path_factory):
 
 
 def recorded(run_dir):
-    rows, scenes, commands = [], [], 0
+    rows, scenes, commands, holds = [], [], 0, 0
     reader = BagReader(run_dir)  # the run folder is the rosbag2 bag folder
     for m in reader.messages(topics=[topics.TRANSITIONS.absolute, topics.ROBOT_SCENE, "/arm_controller/joint_trajectory"]):
         if m.topic == topics.TRANSITIONS.absolute:
             rows.append(codecs.decode_transitions(m.message, 3, 10))
         elif m.topic == topics.ROBOT_SCENE:
             scenes.append([m.message.point.x, m.message.point.y])
-        else:
+        elif m.message.points:
             commands += 1
-    assert not reader.damaged
+        else:
+            holds += 1      # the explorer's hold on stop: no sample
+    assert not reader.damaged and holds == 1, holds
     cat = lambda f: np.concatenate([getattr(r, f) for r in rows])  # noqa: E731
     return {f: cat(f) for f in ("m_t", "s_t", "m_t1", "s_t1")}, np.array(scenes), commands
 
