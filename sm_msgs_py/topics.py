@@ -28,14 +28,10 @@ LATCHED_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
-# Latest value: transient local with depth 1, so a late joiner (a restarted evaluator, a viewer,
-# ``ros2 topic echo``) gets the last one at once; volatile subscribers match it too.
-LATEST_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+# Latest value (encoding, learner status, visualization): the latched profile, transient local
+# with depth 1, so a late joiner (a restarted evaluator, a viewer, ``ros2 topic echo``) gets the
+# last one at once; volatile subscribers match it too. One profile, named for how it is used.
+LATEST_QOS = LATCHED_QOS
 # Metrics and status: reliable, modest depth.
 STATUS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -50,9 +46,7 @@ class Topic:
     name: str  # relative: resolved under the node's namespace
     type: str  # ROS type name, package/msg/Type
     qos: QoSProfile  # what the publisher offers
-    publisher: str
-    subscribers: str
-    what: str
+    what: str  # who publishes and subscribes: sm_msgs_py.graph
     ground_truth: bool = False
 
     @property
@@ -93,50 +87,45 @@ def find(names: Iterable[str], topic: "Topic | str", namespace: str | None = Non
     return sorted(n for n in names if (ns := namespace_of(n, topic)) is not None and (want is None or ns == want))
 
 
-WORLD_DESCRIPTION = Topic("sm/world_description", "std_msgs/msg/String", LATCHED_QOS, "simulator",
-                          "explorer, learner, recorder", "JSON: joint names, motor ranges, sensation kind and size")
-PROBE_MOTOR = Topic("sm/probe/motor", "std_msgs/msg/Float32MultiArray", LATCHED_QOS, "simulator",
-                    "learner, recorder", "probe motor grid, N x n_m (probe, motor)")
-PROBE_POSITION = Topic("sm/probe/position", "std_msgs/msg/Float32MultiArray", LATCHED_QOS, "simulator",
-                       "evaluator, recorder", "ground-truth sensor positions of the probe grid, N x 2 (probe, position)",
+WORLD_DESCRIPTION = Topic("sm/world_description", "std_msgs/msg/String", LATCHED_QOS,
+                          "JSON: joint names, motor ranges, sensation kind and size")
+PROBE_MOTOR = Topic("sm/probe/motor", "std_msgs/msg/Float32MultiArray", LATCHED_QOS,
+                    "probe motor grid, N x n_m (probe, motor)")
+PROBE_POSITION = Topic("sm/probe/position", "std_msgs/msg/Float32MultiArray", LATCHED_QOS,
+                       "ground-truth sensor positions of the probe grid, N x 2 (probe, position)",
                        ground_truth=True)
-MOTOR_COMMAND = Topic("sm/motor_command", "sensor_msgs/msg/JointState", STREAM_QOS, "explorer",
-                      "simulator", "one motor command (joint positions)")
-MOTOR_COMMAND_BATCH = Topic("sm/motor_command_batch", "std_msgs/msg/Float32MultiArray", STREAM_QOS, "explorer",
-                            "simulator", "K motor commands in one message, K x n_m (command, motor)")
-JOINT_STATES = Topic("sm/joint_states", "sensor_msgs/msg/JointState", STREAM_QOS, "simulator",
-                     "recorder", "the applied motor state, stamped like its sensation")
-SENSATION = Topic("sm/sensation", "(world-dependent)", STREAM_QOS, "simulator", "recorder",
+MOTOR_COMMAND = Topic("sm/motor_command", "sensor_msgs/msg/JointState", STREAM_QOS,
+                      "one motor command (joint positions)")
+MOTOR_COMMAND_BATCH = Topic("sm/motor_command_batch", "std_msgs/msg/Float32MultiArray", STREAM_QOS,
+                            "K motor commands in one message, K x n_m (command, motor)")
+JOINT_STATES = Topic("sm/joint_states", "sensor_msgs/msg/JointState", STREAM_QOS,
+                     "the applied motor state, stamped like its sensation")
+SENSATION = Topic("sm/sensation", "(world-dependent)", STREAM_QOS,
                   "LaserScan (arm), Image 1 x 16 32FC3 (arm_rgb), Float32MultiArray (discrete)")
-TRANSITIONS = Topic("sm/transitions", "std_msgs/msg/Float32MultiArray", STREAM_QOS, "simulator",
-                    "learner, recorder", "batch of paired transitions (transition; m_t, s_t, m_t1, s_t1)")
-TRANSLATION = Topic("sm/ground_truth/translation", "std_msgs/msg/Float32MultiArray", STREAM_QOS, "simulator",
-                    "recorder", "environment translation of each transition row (transition; translation_t, translation_t1)",
+TRANSITIONS = Topic("sm/transitions", "std_msgs/msg/Float32MultiArray", STREAM_QOS,
+                    "batch of paired transitions (transition; m_t, s_t, m_t1, s_t1)")
+TRANSLATION = Topic("sm/ground_truth/translation", "std_msgs/msg/Float32MultiArray", STREAM_QOS,
+                    "environment translation of each transition row (transition; translation_t, translation_t1)",
                     ground_truth=True)
-ENCODING = Topic("sm/encoding", "std_msgs/msg/Float32MultiArray", LATEST_QOS, "learner", "evaluator, recorder",
+ENCODING = Topic("sm/encoding", "std_msgs/msg/Float32MultiArray", LATEST_QOS,
                  "encoding h of the probe motor grid, N x dim_H (probe, encoding)")
-LEARNER_STATUS = Topic("sm/learner/status", "diagnostic_msgs/msg/DiagnosticArray", LATEST_QOS, "learner",
-                       "evaluator, launcher, recorder", "step, loss, learning rate, buffer size, counters")
+LEARNER_STATUS = Topic("sm/learner/status", "diagnostic_msgs/msg/DiagnosticArray", LATEST_QOS,
+                       "step, loss, learning rate, buffer size, counters")
 SIMULATOR_STATUS = Topic("sm/simulator/status", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS,
-                         "simulator or robot bridge", "explorer (flow control), recorder",
                          "messages and commands processed, valid/discarded pairs (robot: discards by reason)")
-METRICS = Topic("sm/metrics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "evaluator",
-                "launcher, recorder", "step, loss, Q_p, Q_h")
-DIAGNOSTICS = Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "every node",
-                    "launcher, recorder", "per-node counters: received, rejected, published, discarded")
+METRICS = Topic("sm/metrics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS, "step, loss, Q_p, Q_h")
+DIAGNOSTICS = Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", STATUS_QOS,
+                    "per-node counters: received, rejected, published, discarded")
 
 # Visualization (ground truth: the room, the positions p). Frames: see WORLD_FRAME and below.
 WORLD_MARKERS = Topic("sm/visualization/world", "visualization_msgs/msg/MarkerArray", LATEST_QOS,
-                      "simulator", "recorder, sm-foxglove, RViz",
                       "the world in frame sm_world: walls, objects, arm at the current motor state, rays, "
                       "translation (discrete: coloured grid, explored window)", ground_truth=True)
 ENCODING_CLOUD = Topic("sm/visualization/encoding", "sensor_msgs/msg/PointCloud2", LATEST_QOS,
-                       "evaluator", "recorder, sm-foxglove, RViz",
                        "probe grid's h (x, y, z; first 3 principal components when dim_H > 3, frame "
                        "sm_encoding_pca) coloured by the true position p", ground_truth=True)
 PROJECTION_MARKERS = Topic("sm/visualization/projection", "visualization_msgs/msg/MarkerArray",
-                           LATEST_QOS, "evaluator", "recorder, sm-foxglove, RViz",
-                           "in frame sm_position: p, the affine projection of h into P, a line from each to its p",
+                           LATEST_QOS, "in frame sm_position: p, the affine projection of h into P, a line from each to its p",
                            ground_truth=True)
 
 # Frames of the visualization topics (no TF tree: each is a fixed frame of its own panel).
@@ -200,10 +189,15 @@ def sensation_type(kind: str) -> str:
 
 
 def markdown_table() -> str:
-    """The topic table of the README, generated from this module so the two never drift."""
-    rows = ["| topic | type | QoS | publisher | subscribers | content |", "|---|---|---|---|---|---|"]
+    """The topic table of the README, generated from this module and the graph's node table
+    (:mod:`sm_msgs_py.graph`: who publishes and who subscribes), so the two never drift."""
+    from . import graph  # graph builds on this module
+
+    rows = ["| topic | type | QoS | publishers | subscribers | content |", "|---|---|---|---|---|---|"]
     for t in ALL_TOPICS:
         durability = "transient local" if t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile"
         qos = f"reliable, {durability}, depth {t.qos.depth}"
-        rows.append(f"| `{t.absolute}` | `{t.type}` | {qos} | {t.publisher} | {t.subscribers} | {t.what} |")
+        pubs = ", ".join(graph.publishers_of(t))
+        subs = ", ".join(graph.subscribers_of(t))
+        rows.append(f"| `{t.absolute}` | `{t.type}` | {qos} | {pubs} | {subs} | {t.what} |")
     return "\n".join(rows)

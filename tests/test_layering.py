@@ -104,9 +104,14 @@ def test_only_experiment_joins_world_and_method():
     assert joins, "experiment/ is where world and method meet; nothing there imports sm_sim?"
 
 
+# Not nodes, still in a nodes/ folder until the robot conversion moves beside the codecs
+# (docs/architecture.md, "Decisions, and what is not done yet").
+KNOWN_NOT_NODES = {"sm_sim/nodes/robot_io.py", "sm_sim/nodes/robot_bag.py"}
+
+
 def node_files() -> list[Path]:
     return sorted(p for pkg in ("sm_msgs_py", "sm_sim", "sm_learner") for p in (ROOT / pkg).rglob("nodes/*.py")
-                  if p.name != "__init__.py")
+                  if p.name != "__init__.py" and str(p.relative_to(ROOT)) not in KNOWN_NOT_NODES)
 
 
 @pytest.mark.parametrize("path", node_files(), ids=lambda p: str(p.relative_to(ROOT)))
@@ -136,3 +141,10 @@ def test_the_graph_is_described_once():
         assert f'graph.ros_name("{spec.key}")' in text, f"{path}: takes its ROS name from elsewhere"
         assert f'"{spec.ros_name}"' not in text, f"{path}: spells its ROS name itself"
         assert f'{spec.script} = "{spec.module}:main"' in scripts, spec
+
+
+def test_generated_docs_are_current():
+    """README's node and topic tables and docs/architecture.md's pictures are drawn from the code."""
+    r = subprocess.run([sys.executable, "scripts/architecture.py", "--check"], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr

@@ -1,0 +1,127 @@
+#!/usr/bin/env python3
+"""Regenerate the parts of README.md and docs/architecture.md that are drawn from the code: the
+graph's data flow (from sm_msgs_py.graph), the node and topic tables, and the layers with the
+imports the code actually makes.
+
+    python scripts/architecture.py          # rewrite the generated blocks in place
+    python scripts/architecture.py --check  # exit 1 when a block is stale (the test suite runs this)
+
+A block sits between ``<!-- generated: NAME -->`` and ``<!-- end generated: NAME -->``.
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from sm_msgs_py import graph, topics  # noqa: E402
+
+PACKAGES = ("sm_msgs_py", "sm_sim", "sm_learner")
+# What the data-flow picture leaves out: everyone's counters, and the nodes that read every topic.
+FLOW_SKIP_TOPICS = (topics.DIAGNOSTICS,)
+FLOW_SKIP_NODES = {"recorder", "foxglove"}
+
+
+def dataflow_mermaid() -> str:
+    """From command to metric: every topic edge between the graph's nodes, from the node table."""
+    keys = [n.key for n in graph.NODES if n.key not in FLOW_SKIP_NODES]
+    lines = ["```mermaid", "flowchart LR"]
+    for k in keys:
+        lines.append(f"  {k}[\"{graph.ros_name(k)}\"]")
+    lines.append("  launcher([\"sm-launch observer\"])")
+    for t in topics.ALL_TOPICS:
+        if t in FLOW_SKIP_TOPICS:
+            continue
+        readers = [k for k in graph.subscribers_of(t) if k in keys or k == "launcher"]
+        for pub in graph.publishers_of(t):
+            if pub not in keys:
+                continue
+            for sub in readers:
+                style = "-.->" if t.ground_truth else "-->"
+                lines.append(f"  {pub} {style}|{t.absolute}| {sub}")
+    lines.append("```")
+    lines.append("")
+    lines.append("Dotted: ground truth (never read by the learner). Not drawn: `sm_recorder` and `sm_foxglove` "
+                 "read every topic; every node publishes `/diagnostics`. The robot bridge (`sm_robot`) stands in "
+                 "for the simulator with a real arm: its inputs are the arm's own topics (see README, "
+                 "\"Connect your arm\").")
+    return "\n".join(lines)
+
+
+def _package_imports() -> dict[tuple[str, str], set[str]]:
+    """(package, layer) -> the other project packages its modules import (read from the source)."""
+    out: dict[tuple[str, str], set[str]] = {}
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            parts = path.relative_to(ROOT / pkg).parts
+            layer = "nodes" if "nodes" in parts else "experiment" if "experiment" in parts else "core"
+            seen = out.setdefault((pkg, layer), set())
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                         else [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module
+                         else [])
+                seen.update(r for r in (n.split(".")[0] for n in names) if r in PACKAGES and r != pkg)
+    return out
+
+
+def layers_mermaid() -> str:
+    """Packages and their layers, an arrow for every import the code makes (so a wrong-way import
+    would show here, and tests/test_layering.py fails on it)."""
+    imports = _package_imports()
+    ids = {(p, layer): f"{p}_{layer}" for p, layer in imports}
+    lines = ["```mermaid", "flowchart BT"]
+    for pkg in PACKAGES:
+        lines.append(f"  subgraph {pkg}")
+        for (p, layer), ident in ids.items():
+            if p == pkg:
+                lines.append(f"    {ident}[\"{pkg}/{'' if layer == 'core' else layer + '/'}\"]")
+        lines.append("  end")
+    for (p, layer), targets in sorted(imports.items()):
+        for target in sorted(targets):
+            lines.append(f"  {ids[(p, layer)]} --> {target}_core")
+    lines.append("```")
+    return "\n".join(lines)
+
+
+BLOCKS = {
+    "README.md": {"nodes": graph.node_markdown_table, "topics": topics.markdown_table},
+    "docs/architecture.md": {"layers": layers_mermaid, "dataflow": dataflow_mermaid, "nodes": graph.node_markdown_table},
+}
+
+
+def render(text: str, blocks: dict) -> str:
+    for name, fn in blocks.items():
+        pattern = re.compile(rf"(<!-- generated: {name} -->\n)(?:.*?\n)?(<!-- end generated: {name} -->)", re.S)
+        if not pattern.search(text):
+            raise SystemExit(f"no generated block {name!r} (<!-- generated: {name} --> ... <!-- end generated: {name} -->)")
+        text = pattern.sub(lambda m: m.group(1) + fn() + "\n" + m.group(2), text)
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="exit 1 when a generated block is stale; write nothing")
+    args = ap.parse_args(argv)
+    stale = []
+    for rel, blocks in BLOCKS.items():
+        path = ROOT / rel
+        old = path.read_text()
+        new = render(old, blocks)
+        if new != old:
+            stale.append(rel)
+            if not args.check:
+                path.write_text(new)
+    if args.check and stale:
+        print(f"stale generated blocks in {', '.join(stale)}: run python scripts/architecture.py", file=sys.stderr)
+        return 1
+    print("updated: " + ", ".join(stale) if stale else "generated blocks are current")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
