@@ -139,3 +139,33 @@ def test_mmt_scene_beats_mtm_scene(runs):
     q = {scene: s["final"]["Q_p"] for scene, (_, s) in runs.items()}
     assert all(v is not None and 0 < v < 1 for v in q.values()), q
     assert q["MMT"] < 0.8 * q["MTM"], q
+
+
+def test_a_run_whose_samples_all_fail_stops_as_failed_naming_the_fix(tmp_path):
+    """The scanner's clock 3 s ahead of the joint states': before, 300 of 300 transitions paired a
+    reading from another pose and the run ended 'completed'. Now every sample fails as clock_skew,
+    and after robot.fail_after of them the run stops as failed with the reason and the fix."""
+    config = tmp_path / "robot.yaml"
+    config.write_text(CONFIG)
+    env = ros_env.child_env(None)
+    env.pop("ROS_DOMAIN_ID", None)
+    run_dir = tmp_path / "run"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "sm_learner.experiment.launch", "--robot", str(config), "--run-dir", str(run_dir),
+         "--nodes", "fake_arm,robot,explorer", "--transitions", "50", "--status-period", "10", "--timeout", "300",
+         "-p", "robot.fail_after=6", "-p", "fake_arm.clock_offset=3.0", "-p", "fake_arm.joint_state_rate=100.0",
+         "-p", "fake_arm.scan_rate=100.0"],
+        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        out, _ = p.communicate(timeout=400)
+    finally:
+        reap([p])
+    text = out.decode(errors="replace")
+    assert p.returncode == 1, text[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["failed_nodes"] == ["robot"], summary["status"]
+    assert summary["exit_codes"]["robot"] == 3
+    assert summary["transitions"]["collected"] == 0
+    assert summary["robot"]["failed_samples_by_reason"].get("clock_skew", 0) >= 6
+    # the console names the reason and the fix
+    assert "the last 6 samples all failed" in text and "3.0" in text and "stamp_source: arrival" in text, text[-3000:]

@@ -618,3 +618,19 @@ def test_fake_arm_follows_a_rest_to_rest_quintic_and_holds():
     np.testing.assert_allclose(m.state(0.5)[1], [1.875])                             # the quintic's peak
     m.hold(0.5)
     np.testing.assert_allclose(m.state(2.0)[0], [0.5]) and np.testing.assert_allclose(m.state(2.0)[1], [0.0])
+
+
+def test_a_lost_command_is_presumed_lost_after_a_finite_timeout_from_the_config():
+    """The explorer waited for a settle report forever (ack_timeout infinite): one command lost on
+    the way to the bridge deadlocked the run. Now the bridge's world description gives the wait."""
+    from sm_sim.babbling import FlowControl
+    from sm_sim.nodes import robot_io
+    cfg = config(settle={"timeout": 1.5, "sensation_timeout": 0.5})
+    command = robot_io.robot_world_description(cfg).parameters["command"]
+    assert command["ack_timeout"] == pytest.approx(1.5 + 0.5 + 2.0)
+    assert command["max_velocity"] == [10.0, 10.0] and command["start_tolerance"] == [0.01, 0.01]
+    flow = FlowControl(1, command["ack_timeout"])
+    flow.report({"messages": 0, "commands": 0, "attempted": 0, "valid": 0}, 0.0)
+    flow.sent(1, 0.0)
+    assert not flow.can_send() and flow.check_timeout(3.9) == ""
+    assert "presumed lost" in flow.check_timeout(4.1) and flow.can_send() and flow.lost_commands == 1
