@@ -11,7 +11,11 @@ Two measurements in one run, on the same machine:
   mis-paired transitions (a transition whose sensations are not the arm world's readings at its two
   motor states; goal 0).
 
-``python scripts/bench_robot.py [--transitions N] [--quick]``; prints one table.
+``--core``: the pure pairing core alone (no ROS), on a synthetic arm: the CPU share it needs for
+joint states at 500 Hz and at 1 kHz (a Franka's rate) with a 200 Hz scan, and with a 640x480 RGB
+camera at 30 Hz, with the peak of the bytes it buffers (the bridge's sensation memory).
+
+``python scripts/bench_robot.py [--transitions N] [--quick] [--core]``; prints one table.
 """
 from __future__ import annotations
 
@@ -136,12 +140,67 @@ def bridge_run(transitions: int, tmp: Path) -> dict:
             "wall_s": wall}
 
 
+def core_benchmark(js_rate: float, seconds: float = 20.0, camera: bool = False) -> dict:
+    """Feed the pure Pairer a synthetic session (3 joints, commands every 0.25 s, smooth moves of
+    0.15 s, position-only joint states with noise) and time it: CPU seconds per second of session."""
+    from sm_sim.robot import Pairer, RawImage, robot_config_from_dict
+    h, w = 480, 640
+    cfg = robot_config_from_dict({
+        "joints": {"names": ["j1", "j2", "j3"], "low": [-1.0] * 3, "high": [1.0] * 3, "max_velocity": 100.0},
+        "command": {"topic": "/c", "time_from_start": 0.15},
+        "sensation": {"topic": "/s", "type": "Image" if camera else "LaserScan", "size": h * w * 3 if camera else 10},
+        "settle": {"settle_time": 0.05, "timeout": 1.0, "sensation_timeout": 0.5}})
+    p = Pairer(cfg)
+    rng = np.random.default_rng(0)
+    names = ["j3", "gripper", "j1", "j2"]
+    frame = np.zeros(h * w * 3, np.uint8)
+    s_rate = 30.0 if camera else 200.0
+    events = []
+    dt_js, dt_s = int(1e9 / js_rate), int(1e9 / s_rate)
+    end = int(seconds * 1e9)
+    events += [(t, 0) for t in range(dt_js, end, dt_js)] + [(t, 1) for t in range(dt_s, end, dt_s)]
+    events += [(t, 2) for t in range(0, end, 250_000_000)]
+    events.sort()
+    start = target = np.zeros(3)
+    t_cmd = 0
+    peak = 0
+    cpu0 = time.process_time()
+    for t, kind in events:
+        a = min(1.0, (t - t_cmd) / 150e6)
+        pos = start + a ** 3 * (10 - 15 * a + 6 * a * a) * (target - start)
+        if kind == 2:
+            start, target, t_cmd = pos, rng.uniform(-1, 1, 3), t
+            p.command(target, t)
+        elif kind == 0:
+            q = pos + rng.normal(0, 2e-4, 3)
+            p.joint_state(names, [q[2], 0.0, q[0], q[1]], [np.nan] * 4, t, t + 200_000)
+        else:
+            v = RawImage(h, w, "rgb8", w * 3, frame) if camera else np.full(10, 1.0, np.float32)
+            p.sensation(v, t, t + 1_000_000)
+        peak = max(peak, p.buffered_bytes)
+    cpu = time.process_time() - cpu0
+    return {"js_rate": js_rate, "camera": camera, "cpu_share": cpu / seconds,
+            "messages_per_s": len(events) / cpu, "samples_ok": p.samples_ok, "commands": p.commands,
+            "peak_buffer_mb": peak / 2**20}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--transitions", type=int, default=150)
     ap.add_argument("--flood-seconds", type=float, default=3.0)
     ap.add_argument("--quick", action="store_true", help="50 transitions, 2 s of flooding (for the tests)")
+    ap.add_argument("--core", action="store_true", help="the pure pairing core alone (no ROS)")
     args = ap.parse_args(argv)
+    if args.core:
+        print(f"machine: {os.cpu_count()} CPU cores, load average {os.getloadavg()[0]:.1f}")
+        print("| pairing core | joint states/s | CPU share (1 = one core) | messages/s of CPU | samples ok / commands "
+              "| peak buffered MB |")
+        print("|---|---|---|---|---|---|")
+        for rate, camera in ((500.0, False), (1000.0, False), (500.0, True)):
+            r = core_benchmark(rate, camera=camera)
+            print(f"| {'640x480 RGB camera 30 Hz' if camera else 'scan 200 Hz'} | {rate:.0f} | {r['cpu_share']:.3f} "
+                  f"| {r['messages_per_s']:.0f} | {r['samples_ok']} / {r['commands']} | {r['peak_buffer_mb']:.1f} |")
+        return 0
     if args.quick:
         args.transitions, args.flood_seconds = 50, 2.0
     with tempfile.TemporaryDirectory(prefix="bench_robot_") as d:
