@@ -359,3 +359,24 @@ def test_trajectory_reference_quintic_rest_to_rest():
     p, v, a = ref.state(1e-9, with_acceleration=True)
     assert abs(v[0]) < 1e-6 and abs(a[0]) < 1e-6
     np.testing.assert_allclose(ref.state(2.0 - 1e-9, with_acceleration=True)[1:], [[0.0], [0.0]], atol=1e-6)
+
+
+def test_scene_markers_of_the_3d_room():
+    """Marker specs for the simulator's picture: they encode, the tip is q = base + p - t, the rays
+    end on the sensed distances, every object becomes triangles."""
+    codecs = pytest.importorskip("sm_msgs_py.codecs")
+    from sm_sim.worlds.mujoco_scene import mujoco_arm_scene
+    w = make_world("mujoco_arm", 0)
+    m, t = np.array([0.6, 0.5, -1.1, 0.4]), np.array([0.2, -0.1])
+    s, v = w.sense(m, t)
+    specs = mujoco_arm_scene(w, m, t, s[0])
+    by_ns = {sp["ns"]: sp for sp in specs}
+    q = w.base + w.sensor_position(m)[0] - np.array([*t, 0.0])
+    np.testing.assert_allclose(by_ns["sensor"]["position"], q, atol=1e-12)
+    ends = by_ns["rays"]["points"][1::2]
+    np.testing.assert_allclose(np.linalg.norm(ends - q, axis=1), s[0], rtol=1e-6)
+    assert len(by_ns["objects"]["points"]) % 3 == 0 and len(by_ns["objects"]["colors"]) == len(by_ns["objects"]["points"])
+    msg = codecs.encode_markers(specs, "sm_world", 1)
+    assert len(msg.markers) == len(specs) + 1
+    # tip outside the room: no rays
+    assert "rays" not in {sp["ns"] for sp in mujoco_arm_scene(w, np.zeros(4), np.array([-1.8, 0.0]))}
