@@ -100,6 +100,10 @@ class MujocoArmNode(SmNode):
         self.range_max = range_max if range_max > 0 else self.world.max_range
         self.names = list(self.world.joint_names)
         self.low, self.high = self.world.motor_low, self.world.motor_high
+        # what a ros2_control controller exposes on its parameter service (the explorer checks it)
+        self.declare_parameter("joints", list(self.names))
+        self.declare_parameter("command_interfaces", ["position"])
+        self.declare_parameter("interface_name", "position")
         self.commands = 0
         self.late_s = 0.0                       # simulated time the node fell behind and gave up on
         self.t0_ns = self.now_ns()
