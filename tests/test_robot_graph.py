@@ -166,6 +166,32 @@ def test_a_run_whose_samples_all_fail_stops_as_failed_naming_the_fix(tmp_path):
     assert summary["status"] == "failed" and summary["failed_nodes"] == ["robot"], summary["status"]
     assert summary["exit_codes"]["robot"] == 3
     assert summary["transitions"]["collected"] == 0
-    assert summary["robot"]["failed_samples_by_reason"].get("clock_skew", 0) >= 6
+    # the bridge's own final counters (the launcher may stop observing before they arrive)
+    log = (run_dir / "logs" / "robot.log").read_text()
+    assert "failed.clock_skew=6" in log and "received_commands=6" in log, log[-2000:]
     # the console names the reason and the fix
     assert "the last 6 samples all failed" in text and "3.0" in text and "stamp_source: arrival" in text, text[-3000:]
+
+
+def test_a_controller_that_does_not_fit_the_config_is_refused_before_any_command(tmp_path):
+    """A velocity interface behind the command topic: targets would become rad/s. The explorer
+    reads the controller's parameters and refuses to start; nothing is sent to the arm."""
+    config = tmp_path / "robot.yaml"
+    config.write_text(CONFIG)
+    env = ros_env.child_env(None)
+    env.pop("ROS_DOMAIN_ID", None)
+    run_dir = tmp_path / "run"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "sm_learner.experiment.launch", "--robot", str(config), "--run-dir", str(run_dir),
+         "--nodes", "fake_arm,robot,explorer", "--transitions", "5", "--status-period", "10", "--timeout", "300",
+         "-p", "fake_arm.command_interfaces=[velocity]"],
+        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        out, _ = p.communicate(timeout=400)
+    finally:
+        reap([p])
+    text = out.decode(errors="replace")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["exit_codes"]["explorer"] == 2, text[-3000:]
+    assert "command_interfaces=['velocity']" in text and "'position' command interface" in text, text[-3000:]
+    assert summary["exit_codes"]["robot"] == 0 and "received_commands=" not in (run_dir / "logs" / "robot.log").read_text()

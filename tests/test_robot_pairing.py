@@ -634,3 +634,16 @@ def test_a_lost_command_is_presumed_lost_after_a_finite_timeout_from_the_config(
     flow.sent(1, 0.0)
     assert not flow.can_send() and flow.check_timeout(3.9) == ""
     assert "presumed lost" in flow.check_timeout(4.1) and flow.can_send() and flow.lost_commands == 1
+
+
+def test_controller_check_refuses_a_velocity_controller_a_permuted_or_partial_joint_set():
+    from sm_sim.robot.controller import check_controller
+    j = ["a", "b", "c"]
+    assert check_controller("/arm_controller", j, ["position"], None, j, "trajectory") == ""
+    assert check_controller("/arm_controller", ["c", "a", "b"], ["position", "velocity"], None, j, "trajectory") == ""
+    assert "needs the 'position' command interface" in check_controller("/c", j, ["velocity"], None, j, "trajectory")
+    assert "rejects every goal" in check_controller("/c", j + ["d"], ["position"], None, j, "trajectory")
+    assert check_controller("/fwd", j, None, "position", j, "forward") == ""
+    assert "keep the arm moving" in check_controller("/fwd", j, None, "velocity", j, "forward")
+    assert "in the controller's order" in check_controller("/fwd", ["b", "a", "c"], None, "position", j, "forward")
+    assert "no 'joints' parameter" in check_controller("/x", None, None, None, j, "forward")

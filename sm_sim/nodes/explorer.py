@@ -63,6 +63,9 @@ class ExplorerNode(SmNode):
                                      low=0))
         self.exit_when_done = bool(self.param("exit_when_done", True, "exit once the target is reached"))
         self.dry_run = bool(self.param("dry_run", False, "robot mode: print the commands, send nothing to the arm"))
+        self.controller_check = bool(self.param(
+            "controller_check", True, "robot mode: before the first command, read the controller's parameters "
+            "(joints, command interface) and refuse a mismatch; false for an arm without ros2_control"))
         self.command_subscribers = int(self.param(
             "command_subscribers", 2, "robot mode: subscribers the command topic needs before the first command "
             "(the arm's controller and the bridge, and a recorder)", low=1))
@@ -72,6 +75,8 @@ class ExplorerNode(SmNode):
         self.robot_pose: np.ndarray | None = None   # the arm's pose, from the bridge's status
         self.start_checked = False
         self.holds_sent = 0
+        self._controller: robot_io.ControllerCheck | None = None
+        self.controller_checked = False
         self.desc: codecs.WorldDescription | None = None
         self.sampler: MotorSampler | None = None
         self.flow = FlowControl(self.window, ack_timeout)
@@ -122,6 +127,12 @@ class ExplorerNode(SmNode):
                                  command.get("max_acceleration"), command.get("max_step"),
                                  self.robot["time_from_start"], np.random.default_rng(self.seed))
         self._robot_since = time.monotonic()
+        if self.controller_check:
+            self._controller = robot_io.ControllerCheck(self, self.robot["topic"], self.desc.joint_names, ctype)
+        else:
+            self.controller_checked = True
+            self.get_logger().warning("controller_check is off: the controller behind "
+                                      f"{self.robot['topic']} is not checked (interface, joints, their order)")
         self.per_message, self.window = 1, 1      # one command in flight
         # the bridge reports each command settled or failed within ack_timeout: no report by then
         # means the command was lost (counted as presumed_lost), and the next one goes out
@@ -148,10 +159,34 @@ class ExplorerNode(SmNode):
         self.get_logger().debug(text)
         self.pub_robot.publish(robot_io.encode_command(move.target, self.desc.joint_names, r["type"], move.duration))
 
+    def _check_controller(self) -> bool:
+        """Before the first command: the controller must take positions for exactly the config's
+        joints (in its order, for Float64MultiArray). A dry run only warns when none answers."""
+        if self.controller_checked:
+            return True
+        verdict = self._controller.poll()
+        if verdict is None:
+            return False
+        if verdict and self.dry_run and self._controller.controller is None:
+            self.get_logger().warning(f"dry run: {verdict}")
+        elif verdict:
+            self.get_logger().fatal(f"refusing to start: {verdict}")
+            self.done = True
+            self.finish(2)
+            return False
+        else:
+            self.get_logger().info(f"controller {self._controller.controller}: position interface, joints as "
+                                   "configured")
+        self.controller_checked = True
+        return True
+
     def _check_start_pose(self) -> bool:
-        """Before the first command: the arm's pose must be known (live) and inside the box."""
+        """Before the first command: the controller checked, the arm's pose known (live) and
+        inside the box."""
         if self.start_checked:
             return True
+        if not self._check_controller():
+            return False
         if self.robot_pose is None:
             if self.dry_run and time.monotonic() - self._robot_since < 3.0:
                 return False          # the bridge's first status (with the pose) may be on its way

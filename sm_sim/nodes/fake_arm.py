@@ -81,6 +81,10 @@ class FakeArmNode(SmNode):
         if extra:
             order.insert(1, extra)
         self.published_names = order
+        # what a ros2_control controller exposes on its parameter service (the explorer checks it)
+        self.declare_parameter("joints", list(self.names))
+        self.declare_parameter("command_interfaces", ["position"])
+        self.declare_parameter("interface_name", "position")
         self.order = [self.names.index(n) if n in self.names else -1 for n in order]
         self.rng = np.random.default_rng(seed + 7)
         self.motion = ArmMotion(np.zeros(len(self.names)), self.move_time)

@@ -194,3 +194,80 @@ def encode_point(p: Sequence[float], stamp_ns: int, frame_id: str = "base") -> P
 
 def point_values(msg: PointStamped) -> tuple[np.ndarray, int]:
     return np.array([msg.point.x, msg.point.y, msg.point.z]), stamp_to_ns(msg.header.stamp)
+
+
+# ------------------------------------------------------------------ the controller behind the command topic
+class ControllerCheck:
+    """Reads the parameters of every node subscribed to the command topic (other than this stack's
+    own) through the standard parameter service and checks the controller among them
+    (:func:`sm_sim.robot.controller.check_controller`). :meth:`poll` returns None while waiting,
+    '' when a fitting controller answered, else why the arm must not be commanded."""
+
+    OWN = {"sm_robot", "sm_recorder", "sm_explorer"}
+
+    def __init__(self, node: Any, topic: str, joint_names: Sequence[str], command_type: str,
+                 timeout: float = 10.0) -> None:
+        import time as _time
+        self.node, self.topic, self.joints, self.type = node, topic, list(joint_names), command_type
+        self._time = _time.monotonic
+        self.deadline = self._time() + timeout
+        self.futures: dict[str, Any] = {}
+        self.clients: list = []
+        self.answers: dict[str, str] = {}
+        self.controller: Optional[str] = None
+
+    def _ask(self) -> None:
+        from rcl_interfaces.srv import GetParameters
+        from sm_sim.robot.controller import CONTROLLER_PARAMETERS
+        for info in self.node.get_subscriptions_info_by_topic(self.topic):
+            name = info.node_name
+            if name in self.OWN or name == self.node.get_name():
+                continue
+            ns = info.node_namespace.rstrip("/")
+            full = f"{ns}/{name}"
+            if full in self.futures:
+                continue
+            client = self.node.create_client(GetParameters, f"{full}/get_parameters")
+            self.clients.append(client)
+            if client.service_is_ready() or client.wait_for_service(timeout_sec=0.0):
+                self.futures[full] = client.call_async(GetParameters.Request(names=list(CONTROLLER_PARAMETERS)))
+            else:
+                self.clients.pop()
+                self.node.destroy_client(client)
+
+    @staticmethod
+    def _values(response: Any) -> dict:
+        from rcl_interfaces.msg import ParameterType
+        out: dict = {}
+        for key, v in zip(("joints", "command_interfaces", "interface_name"), response.values):
+            if v.type == ParameterType.PARAMETER_STRING_ARRAY:
+                out[key] = list(v.string_array_value)
+            elif v.type == ParameterType.PARAMETER_STRING:
+                out[key] = v.string_value
+            else:
+                out[key] = None
+        return out
+
+    def poll(self) -> Optional[str]:
+        from sm_sim.robot.controller import check_controller
+        self._ask()
+        for full, fut in self.futures.items():
+            if full in self.answers or not fut.done():
+                continue
+            try:
+                vals = self._values(fut.result())
+            except Exception as exc:  # noqa: BLE001 - a node without parameters: not a controller
+                self.answers[full] = f"no parameters ({exc})"
+                continue
+            if not vals.get("joints"):
+                self.answers[full] = "no 'joints' parameter"
+                continue
+            self.controller = full
+            return check_controller(full, vals["joints"], vals.get("command_interfaces"), vals.get("interface_name"),
+                                    self.joints, self.type)
+        if self._time() < self.deadline:
+            return None
+        subs = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in self.node.get_subscriptions_info_by_topic(self.topic)]
+        return (f"no ros2_control controller found among the subscribers of {self.topic} ({subs}; answers "
+                f"{self.answers or 'none'}): check the controller is loaded and active, or for an arm without "
+                f"ros2_control set -p explorer.controller_check:=false")
