@@ -256,12 +256,13 @@ class Trainer:
         ts = [self._to_tensor(x, n, d) for x, n, d in zip(batch, FIELDS, dims)]
         return self._step_tensors(*ts)
 
-    def _step_tensors(self, m_t, s_t, m_t1, s_t1) -> np.ndarray:
+    def _step_tensors(self, m_t, s_t, m_t1, s_t1, normalised: bool = False) -> np.ndarray:
         mc, ms, sc, ss = self._require_norm()
-        m_t = (m_t - mc) * ms
-        m_t1 = (m_t1 - mc) * ms
-        s_t = (s_t - sc) * ss
-        s_t1 = (s_t1 - sc) * ss
+        if not normalised:  # same elementwise arithmetic as the pre-normalised gather
+            m_t = (m_t - mc) * ms
+            m_t1 = (m_t1 - mc) * ms
+            s_t = (s_t - sc) * ss
+            s_t1 = (s_t1 - sc) * ss
         step_no = self.step_count + 1
         active = ~self.stopped
         if self._fused is not None:
@@ -349,17 +350,26 @@ class Trainer:
             p.sub_(m / denom * ssz)
 
     # ------------------------------------------------------------------ training loop
-    def _gather_fn(self, sources):
+    def _gather_fn(self, sources, normalise: bool = False):
+        """gather(idx) -> the four (K, B, d) batch tensors.  Fixed datasets are loaded on the
+        device once per train() call (padded to the longest); with ``normalise`` they are also
+        normalised once there (the same elementwise arithmetic as per step, so the same values;
+        normalisers changed inside a callback apply from the next train() call)."""
         K, B = self.members, self.config.batch_size
         if all(isinstance(s, TransitionData) for s in sources):
             n_max = max(len(s) for s in sources)
             flat = []
-            for arrs in zip(*(s.arrays() for s in sources)):
+            norms = self._require_norm()
+            centre_scale = [(norms[0], norms[1]), (norms[2], norms[3])] * 2
+            for (c, sc), arrs in zip(centre_scale, zip(*(s.arrays() for s in sources))):
                 d = arrs[0].shape[1]
                 buf = np.zeros((K, n_max, d), np.float32)
                 for k, a in enumerate(arrs):
                     buf[k, : a.shape[0]] = a
-                flat.append(torch.from_numpy(buf).to(self.device).view(K * n_max, d))
+                t = torch.from_numpy(buf).to(self.device)
+                if normalise:  # in place: no second copy of a large dataset
+                    t.sub_(c).mul_(sc)
+                flat.append(t.view(K * n_max, d))
             offs = (np.arange(K) * n_max)[:, None]
 
             def gather(idx):
@@ -396,7 +406,8 @@ class Trainer:
         remaining = self.config.max_steps - self.step_count
         n_steps = remaining if n_steps is None else min(int(n_steps), remaining)
         eval_every = eval_every or self.config.eval_every
-        gather = self._gather_fn(sources)
+        pre = self._fused is not None and all(isinstance(s, TransitionData) for s in sources)
+        gather = self._gather_fn(sources, normalise=pre)
         bar = None
         if progress and sys.stderr.isatty():
             try:
@@ -410,7 +421,7 @@ class Trainer:
             if self.stopped.all():
                 break
             idx = self.draw_indices(sources)
-            losses = self._step_tensors(*gather(idx))
+            losses = self._step_tensors(*gather(idx), normalised=pre)
             st = self.step_count
             if bar is not None:
                 bar.update(1)
