@@ -647,3 +647,20 @@ def test_controller_check_refuses_a_velocity_controller_a_permuted_or_partial_jo
     assert "keep the arm moving" in check_controller("/fwd", j, None, "velocity", j, "forward")
     assert "in the controller's order" in check_controller("/fwd", ["b", "a", "c"], None, "position", j, "forward")
     assert "no 'joints' parameter" in check_controller("/x", None, None, None, j, "forward")
+
+
+def test_images_are_resized_when_paired():
+    from sm_sim.robot.pairing import resize_image
+    img = np.arange(4 * 6 * 3, dtype=np.float32)
+    out = resize_image(img, 4, 6, (3, 2)).reshape(2, 3, 3)
+    np.testing.assert_allclose(out[0, 0], img.reshape(4, 6, 3)[:2, :2].mean(axis=(0, 1)))
+    cfg = config(sensation={"type": "Image", "size": 3 * 2 * 3, "resize": [3, 2]})
+    p = Pairer(cfg)
+    p.command([0.0, 0.0], 0)
+    p.joint_state(NAMES, [0.0, 0.0], [0.0, 0.0], 1 * MS, 1 * MS)
+    p.joint_state(NAMES, [0.0, 0.0], [0.0, 0.0], 20 * MS, 20 * MS)
+    raw = np.full(4 * 6 * 3, 255, np.uint8)
+    p.sensation(RawImage(4, 6, "rgb8", 18, raw, 0, cfg.image_resize), 21 * MS, 21 * MS)
+    assert p.samples_ok == 1 and p.finished[-1].sensation.shape == (18,) and np.all(p.finished[-1].sensation == 1)
+    with pytest.raises(RobotConfigError, match=r"sensation.size=18: a 4x4 image"):
+        config(sensation={"type": "Image", "size": 18, "resize": [4, 4]})

@@ -159,12 +159,14 @@ def sensation_values(msg: Any, cfg: RobotConfig) -> tuple[Any, int, str]:
         channels = {"rgb8": 3, "bgr8": 3, "mono8": 1, "32FC3": 3}.get(msg.encoding)
         if channels is None:
             return None, stamp, f"encoding={msg.encoding!r}: must be one of rgb8, bgr8, mono8, 32FC3"
-        if msg.height * msg.width * channels != cfg.sensation_size:
-            return None, stamp, (f"image {msg.width}x{msg.height} {msg.encoding} has {msg.height * msg.width * channels}"
-                                 f" values: the config says sensation.size={cfg.sensation_size}")
+        out_w, out_h = cfg.image_resize or (msg.width, msg.height)
+        if out_h * out_w * channels != cfg.sensation_size:
+            return None, stamp, (f"image {msg.width}x{msg.height} {msg.encoding} (resized to {out_w}x{out_h}) has "
+                                 f"{out_h * out_w * channels} values: the config says sensation.size={cfg.sensation_size}")
         if len(msg.data) != msg.step * msg.height:
             return None, stamp, f"data={len(msg.data)} bytes: expected step*height = {msg.step * msg.height}"
-        return RawImage(msg.height, msg.width, msg.encoding, msg.step, msg.data, msg.is_bigendian), stamp, ""
+        return (RawImage(msg.height, msg.width, msg.encoding, msg.step, msg.data, msg.is_bigendian, cfg.image_resize),
+                stamp, "")
     return None, stamp, f"msg={type(msg).__name__}: expected LaserScan or Image"
 
 

@@ -76,6 +76,7 @@ class RobotConfig:
     joint_stamp_bound: float = 0.005               # s: split JointState messages merged within this
     sensation_stamp_source: str = "header"
     sensation_latency: float = 0.0                 # s subtracted from each sensation stamp
+    image_resize: Optional[tuple[int, int]] = None  # (width, height) an image is resized to when paired
     invalid_rays: dict = field(default_factory=lambda: dict(RAY_DEFAULTS))
     sensation_buffer_bytes: int = 256 << 20        # bound of the buffered sensations
     max_skew: float = 0.25                         # s: streams' latencies differing more fail as clock_skew
@@ -220,7 +221,7 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
     _known(d.get("command"), "command", {"topic", "type", "time_from_start", "max_step"})
     _known(d.get("joint_states"), "joint_states", {"topic", "stamp_source", "stamp_bound"})
     _known(d.get("sensation"), "sensation", {"topic", "type", "size", "no_return", "stamp_source", "latency",
-                                             "invalid_rays", "buffer_mb"})
+                                             "invalid_rays", "buffer_mb", "resize"})
     _known(d.get("settle"), "settle", {"position_tolerance", "velocity_threshold", "settle_time", "timeout",
                                        "sensation_timeout", "silent_warning"})
     _known(d.get("ground_truth"), "ground_truth", {"topic", "dims", "held_out", "stamp_source"})
@@ -278,6 +279,17 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
     invalid_rays = {k: _choice(f"sensation.invalid_rays.{k}", rays.get(k, RAY_DEFAULTS[k]), RAY_POLICIES[k])
                     for k in RAY_POLICIES}
     buffer_mb = _number("sensation.buffer_mb", sens.get("buffer_mb", 256), positive=True)
+    resize = sens.get("resize")
+    if resize is not None:
+        if stype != "Image":
+            raise RobotConfigError("sensation.resize", resize, "only an Image sensation can be resized")
+        if (not isinstance(resize, (list, tuple)) or len(resize) != 2
+                or not all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in resize)):
+            raise RobotConfigError("sensation.resize", resize, "must be [width, height] in pixels")
+        if size not in (resize[0] * resize[1] * 3, resize[0] * resize[1]):
+            raise RobotConfigError("sensation.size", size, f"a {resize[0]}x{resize[1]} image has "
+                                   f"{resize[0] * resize[1] * 3} values (RGB) or {resize[0] * resize[1]} (mono8)")
+        resize = (int(resize[0]), int(resize[1]))
     st = _get(d, "settle", "", {})
     tol = _vector("settle.position_tolerance", _get(st, "position_tolerance", "settle", 0.01), n)
     if np.any(tol <= 0):
@@ -313,7 +325,7 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
         ground_truth=ground_truth, source=source, raw=dict(d),
         max_velocity=max_velocity, max_acceleration=max_acceleration, max_step=max_step, continuous=continuous,
         joint_stamp_source=js_source, joint_stamp_bound=js_bound, sensation_stamp_source=s_source,
-        sensation_latency=s_latency, invalid_rays=invalid_rays, sensation_buffer_bytes=int(buffer_mb * (1 << 20)),
+        sensation_latency=s_latency, image_resize=resize, invalid_rays=invalid_rays, sensation_buffer_bytes=int(buffer_mb * (1 << 20)),
         max_skew=_number("clock.max_skew", clock.get("max_skew", 0.25), positive=True),
         latency_drift=_number("clock.latency_drift", clock.get("latency_drift", 0.1), positive=True),
         transitions_max_bytes=_int("transitions_max_bytes", d.get("transitions_max_bytes", 8 << 20), 1024))

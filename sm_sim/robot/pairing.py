@@ -107,20 +107,26 @@ class RawImage:
     """A sensor_msgs/Image kept as its bytes (uint8) until it is paired: a 640x480 RGB frame is
     0.9 MB here and 3.7 MB decoded, and most frames are never used."""
 
-    __slots__ = ("height", "width", "encoding", "step", "data", "is_bigendian")
+    __slots__ = ("height", "width", "encoding", "step", "data", "is_bigendian", "resize")
 
-    def __init__(self, height: int, width: int, encoding: str, step: int, data, is_bigendian: int = 0) -> None:
+    def __init__(self, height: int, width: int, encoding: str, step: int, data, is_bigendian: int = 0,
+                 resize: Optional[tuple[int, int]] = None) -> None:
         self.height, self.width, self.encoding, self.step = int(height), int(width), str(encoding), int(step)
         self.data = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data
         self.is_bigendian = int(is_bigendian)
+        self.resize = resize                 # (width, height), or None
 
     @property
     def nbytes(self) -> int:
         return int(self.data.nbytes)
 
     def decode(self) -> np.ndarray:
-        """The float32 RGB sensation in [0, 1]; ValueError naming the field when it cannot be."""
-        return image_sensation(self.height, self.width, self.encoding, self.step, self.data, self.is_bigendian)
+        """The float32 RGB sensation in [0, 1], resized (area average) when asked; ValueError naming
+        the field when it cannot be."""
+        v = image_sensation(self.height, self.width, self.encoding, self.step, self.data, self.is_bigendian)
+        if self.resize is None or tuple(self.resize) == (self.width, self.height):
+            return v
+        return resize_image(v, self.height, self.width, self.resize)
 
 
 SensationValue = Union[np.ndarray, RawImage, None]
@@ -214,6 +220,25 @@ def image_sensation(height: int, width: int, encoding: str, step: int, data,
         if encoding == "bgr8":
             v = v.reshape(-1, 3)[:, ::-1].reshape(-1)
     return np.ascontiguousarray(v, dtype=np.float32)
+
+
+def resize_image(values: np.ndarray, height: int, width: int, size: tuple[int, int]) -> np.ndarray:
+    """A flat image (channels last) resized to ``size`` = (width, height): each output pixel is the
+    mean of the input pixels whose centres fall in it (a box filter; nearest when enlarging)."""
+    out_w, out_h = int(size[0]), int(size[1])
+    img = values.reshape(height, width, -1)
+    rows = np.minimum((np.arange(height) * out_h) // height, out_h - 1)
+    cols = np.minimum((np.arange(width) * out_w) // width, out_w - 1)
+    if out_h > height or out_w > width:    # enlarging: nearest
+        ri = np.minimum((np.arange(out_h) * height) // out_h, height - 1)
+        ci = np.minimum((np.arange(out_w) * width) // out_w, width - 1)
+        return np.ascontiguousarray(img[ri][:, ci], dtype=np.float32).reshape(-1)
+    acc = np.zeros((out_h, width, img.shape[2]), np.float64)
+    np.add.at(acc, rows, img)
+    acc2 = np.zeros((out_h, out_w, img.shape[2]), np.float64)
+    np.add.at(acc2, (slice(None), cols), acc)
+    counts = np.bincount(rows, minlength=out_h)[:, None, None] * np.bincount(cols, minlength=out_w)[None, :, None]
+    return (acc2 / counts).astype(np.float32).reshape(-1)
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
