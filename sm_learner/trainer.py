@@ -371,10 +371,14 @@ class Trainer:
                     t.sub_(c).mul_(sc)
                 flat.append(t.view(K * n_max, d))
             offs = (np.arange(K) * n_max)[:, None]
+            # the fast paths copy the batch into their own buffers: one preallocated batch suffices
+            outs = [torch.empty(K * B, f.shape[1], device=self.device) for f in flat] if normalise else None
 
             def gather(idx):
                 fi = torch.from_numpy((idx + offs).reshape(-1)).to(self.device)
-                return [f.index_select(0, fi).view(K, B, -1) for f in flat]
+                if outs is None or fi.numel() != K * B:
+                    return [f.index_select(0, fi).view(K, B, -1) for f in flat]
+                return [torch.index_select(f, 0, fi, out=o).view(K, B, -1) for f, o in zip(flat, outs)]
         else:
             def gather(idx):
                 rows = [s.take(idx[k]) for k, s in enumerate(sources)]
