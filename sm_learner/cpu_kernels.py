@@ -54,39 +54,39 @@ static inline float expm1_neg(float x) {
     return two_n * q + (two_n - 1.0f);
 }
 
-static inline float act(float z, int a) {
-    if (a == 1) return z > 0.0f ? SC * z : SA * expm1_neg(z);
-    if (a == 2) return z > 0.0f ? z : 0.0f;
-    return z;
-}
-
-/* y[k,r,o] = act(y[k,r,o] + b[k,o]) in place; y (K,R,O) contiguous, b (K,O) */
+/* y[k,r,o] = act(y[k,r,o] + b[k,o]) in place; y (K,R,O) contiguous, b (K,O).
+   Per member: the bias by rows, then the activation over the member's whole block in one
+   flat loop (row-wise loops leave a scalar tail per row, and a scalar expm1 is expensive);
+   the block (<= 200 x 200 floats) is still in L2 for the second loop. */
 void bias_act(float *restrict y, const float *restrict b, long K, long R, long O, int a) {
     for (long k = 0; k < K; k++) {
         const float *bk = b + k * O;
+        float *yk = y + k * R * O;
         for (long r = 0; r < R; r++) {
-            float *row = y + (k * R + r) * O;
-            if (a == 1) {
-                #pragma omp simd
-                for (long o = 0; o < O; o++) { float z = row[o] + bk[o]; row[o] = z > 0.0f ? SC * z : SA * expm1_neg(z); }
-            } else if (a == 2) {
-                #pragma omp simd
-                for (long o = 0; o < O; o++) { float z = row[o] + bk[o]; row[o] = z > 0.0f ? z : 0.0f; }
-            } else {
-                #pragma omp simd
-                for (long o = 0; o < O; o++) row[o] += bk[o];
-            }
+            float *row = yk + r * O;
+            #pragma omp simd
+            for (long o = 0; o < O; o++) row[o] += bk[o];
+        }
+        const long n = R * O;
+        if (a == 1) {
+            #pragma omp simd
+            for (long i = 0; i < n; i++) { float z = yk[i]; yk[i] = z > 0.0f ? SC * z : SA * expm1_neg(z); }
+        } else if (a == 2) {
+            #pragma omp simd
+            for (long i = 0; i < n; i++) yk[i] = yk[i] > 0.0f ? yk[i] : 0.0f;
         }
     }
 }
 
 /* y = act(x @ W + b) for a thin input (I small): x (K,R,I), W (K,I,O), b (K,O), y (K,R,O) */
-void thin_act(const float *restrict x, const float *restrict W, const float *restrict b, float *restrict y, long K, long R, long I, long O, int a) {
+void thin_act(const float *restrict x, const float *restrict W, const float *restrict b, float *restrict y,
+              long K, long R, long I, long O, int a) {
     for (long k = 0; k < K; k++) {
         const float *Wk = W + k * I * O, *bk = b + k * O;
+        float *yk = y + k * R * O;
         for (long r = 0; r < R; r++) {
             const float *xr = x + (k * R + r) * I;
-            float *row = y + (k * R + r) * O;
+            float *row = yk + r * O;
             #pragma omp simd
             for (long o = 0; o < O; o++) row[o] = bk[o];
             for (long i = 0; i < I; i++) {
@@ -95,50 +95,43 @@ void thin_act(const float *restrict x, const float *restrict W, const float *res
                 #pragma omp simd
                 for (long o = 0; o < O; o++) row[o] += xi * wi[o];
             }
-            if (a == 1) {
-                #pragma omp simd
-                for (long o = 0; o < O; o++) { float z = row[o]; row[o] = z > 0.0f ? SC * z : SA * expm1_neg(z); }
-            } else if (a == 2) {
-                #pragma omp simd
-                for (long o = 0; o < O; o++) row[o] = row[o] > 0.0f ? row[o] : 0.0f;
-            }
+        }
+        const long n = R * O;
+        if (a == 1) {
+            #pragma omp simd
+            for (long i = 0; i < n; i++) { float z = yk[i]; yk[i] = z > 0.0f ? SC * z : SA * expm1_neg(z); }
+        } else if (a == 2) {
+            #pragma omp simd
+            for (long i = 0; i < n; i++) yk[i] = yk[i] > 0.0f ? yk[i] : 0.0f;
         }
     }
 }
 
-/* g[k,r,o] *= act'(y[k,r,o]) in place (y = saved output); db[k,o] = sum_r g[k,r,o] */
+/* g[k,r,o] *= act'(y[k,r,o]) in place (y = saved output); db[k,o] = sum_r g[k,r,o].
+   Per member: the derivative in one flat loop, then the bias gradient by rows. */
 void act_grad_bias(float *restrict g, const float *restrict y, float *restrict db, long K, long R, long O, int a) {
     for (long k = 0; k < K; k++) {
+        float *gk = g + k * R * O;
+        const float *yk = y + k * R * O;
+        const long n = R * O;
+        if (a == 1) {
+            #pragma omp simd
+            for (long i = 0; i < n; i++) gk[i] *= (yk[i] > 0.0f ? SC : yk[i] + SA);
+        } else if (a == 2) {
+            #pragma omp simd
+            for (long i = 0; i < n; i++) gk[i] = yk[i] > 0.0f ? gk[i] : 0.0f;
+        }
         float *dbk = db + k * O;
         #pragma omp simd
         for (long o = 0; o < O; o++) dbk[o] = 0.0f;
         for (long r = 0; r < R; r++) {
-            float *gr = g + (k * R + r) * O;
-            const float *yr = y + (k * R + r) * O;
-            if (a == 1) {
-                #pragma omp simd
-                for (long o = 0; o < O; o++) { float v = gr[o] * (yr[o] > 0.0f ? SC : yr[o] + SA); gr[o] = v; dbk[o] += v; }
-            } else if (a == 2) {
-                #pragma omp simd
-                for (long o = 0; o < O; o++) { float v = yr[o] > 0.0f ? gr[o] : 0.0f; gr[o] = v; dbk[o] += v; }
-            } else {
-                #pragma omp simd
-                for (long o = 0; o < O; o++) dbk[o] += gr[o];
-            }
+            const float *gr = gk + r * O;
+            #pragma omp simd
+            for (long o = 0; o < O; o++) dbk[o] += gr[o];
         }
     }
 }
 
-/* dst[k,r,:] = (src[k,r,:] - c[k,:]) * s[k,:], written at column offset `col` of rows of width `w` */
-void normalise_into(const float *src, const float *c, const float *s, float *dst,
-                    long K, long R, long D, long w, long col, long dst_rows, long row0) {
-    for (long k = 0; k < K; k++)
-        for (long r = 0; r < R; r++) {
-            const float *a = src + (k * R + r) * D;
-            float *o = dst + (k * dst_rows + row0 + r) * w + col;
-            for (long d = 0; d < D; d++) o[d] = (a[d] - c[k * D + d]) * s[k * D + d];
-        }
-}
 """
 
 FLAGS = ["-O3", "-march=native", "-mprefer-vector-width=512", "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=fast",
@@ -167,7 +160,14 @@ def _cpu_key() -> str:
 
 
 def _build(cc: str) -> Path:
-    key = hashlib.sha256("\0".join([_SOURCE, cc, *FLAGS, _cpu_key()]).encode()).hexdigest()[:16]
+    try:
+        return _build_with(cc, FLAGS)
+    except subprocess.CalledProcessError:  # e.g. not x86: no -mprefer-vector-width
+        return _build_with(cc, [f for f in FLAGS if not f.startswith("-mprefer")])
+
+
+def _build_with(cc: str, flags: list) -> Path:
+    key = hashlib.sha256("\0".join([_SOURCE, cc, *flags, _cpu_key()]).encode()).hexdigest()[:16]
     out = _cache_dir() / f"kernels-{key}.so"
     if out.exists():
         return out
@@ -176,7 +176,7 @@ def _build(cc: str) -> Path:
         src = Path(tmp) / "k.c"
         src.write_text(_SOURCE)
         so = Path(tmp) / "k.so"
-        subprocess.run([cc, *FLAGS, str(src), "-o", str(so)], check=True, capture_output=True, timeout=120)
+        subprocess.run([cc, *flags, str(src), "-o", str(so)], check=True, capture_output=True, timeout=120)
         os.replace(so, out)  # atomic: concurrent builders each install a complete file
     return out
 
@@ -204,8 +204,7 @@ def load():
     lib.bias_act.argtypes = [P, P, L, L, L, I]
     lib.thin_act.argtypes = [P, P, P, P, L, L, L, L, I]
     lib.act_grad_bias.argtypes = [P, P, P, L, L, L, I]
-    lib.normalise_into.argtypes = [P, P, P, P, L, L, L, L, L, L, L]
-    for f in (lib.bias_act, lib.thin_act, lib.act_grad_bias, lib.normalise_into):
+    for f in (lib.bias_act, lib.thin_act, lib.act_grad_bias):
         f.restype = None
     _lib = lib
     _reason = "compiled C kernels"
