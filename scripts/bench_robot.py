@@ -15,7 +15,11 @@ Two measurements in one run, on the same machine:
 joint states at 500 Hz and at 1 kHz (a Franka's rate) with a 200 Hz scan, and with a 640x480 RGB
 camera at 30 Hz, with the peak of the bytes it buffers (the bridge's sensation memory).
 
-``python scripts/bench_robot.py [--transitions N] [--quick] [--core]``; prints one table.
+``--camera``: a live bridge process fed a 640x480 RGB camera at 30 Hz, joint states at 500 Hz and a
+command every 0.5 s by this script; reports the bridge's resident memory (VmRSS, its peak VmHWM)
+and CPU share over the run, and the samples it paired.
+
+``python scripts/bench_robot.py [--transitions N] [--quick] [--core] [--camera]``; prints one table.
 """
 from __future__ import annotations
 
@@ -184,13 +188,114 @@ def core_benchmark(js_rate: float, seconds: float = 20.0, camera: bool = False) 
             "peak_buffer_mb": peak / 2**20}
 
 
+CAMERA_CONFIG = """
+name: camera_arm
+joints: {names: [j1, j2], low: [-1.0, -1.0], high: [1.0, 1.0], max_velocity: 10.0}
+command: {topic: /arm/joint_trajectory, type: trajectory, time_from_start: 0.2}
+joint_states: {topic: /arm/joint_states}
+sensation: {topic: /arm/image, type: Image, size: 921600}
+settle: {position_tolerance: 0.01, velocity_threshold: 0.05, settle_time: 0.05, timeout: 2.0, sensation_timeout: 0.5}
+transitions_per_message: 4
+"""
+
+
+def camera_benchmark(seconds: float, tmp: Path) -> dict:
+    """The live bridge's memory and CPU with a 640x480 RGB camera at 30 Hz and 500 Hz joint states."""
+    from sm_msgs_py import ros_env, topics
+    domain = ros_env.claim_domain_id()
+    env = ros_env.child_env(domain)
+    ros_env.configure(os.environ, domain)
+    import rclpy
+    from sensor_msgs.msg import Image, JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from sm_sim.nodes import robot_io
+    cfg = tmp / "camera.yaml"
+    cfg.write_text(CAMERA_CONFIG)
+    bridge = subprocess.Popen([sys.executable, "-m", "sm_sim.nodes.robot", "--ros-args", "-p", f"config:={cfg}",
+                               "-p", "fail_after:=0"], env=env, stdout=open(tmp / "bridge.log", "wb"),
+                              stderr=subprocess.STDOUT, start_new_session=True)
+    rclpy.init()
+    node = rclpy.create_node("bench_camera")
+    cmd = node.create_publisher(JointTrajectory, "/arm/joint_trajectory", topics.COMMAND_QOS)
+    js = node.create_publisher(JointState, "/arm/joint_states", topics.COMMAND_QOS)
+    cam = node.create_publisher(Image, "/arm/image", topics.SENSOR_QOS)
+    img = Image(height=480, width=640, encoding="rgb8", step=640 * 3)
+    img.data = bytes(640 * 480 * 3)
+    rss: list[tuple[float, float]] = []
+
+    def status(key: str) -> float:
+        for line in open(f"/proc/{bridge.pid}/status"):
+            if line.startswith(key):
+                return float(line.split()[1]) / 1024
+        return float("nan")
+    try:
+        deadline = time.monotonic() + 60
+        while (cmd.get_subscription_count() == 0 or js.get_subscription_count() == 0
+               or cam.get_subscription_count() == 0) and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        time.sleep(1.0)
+        cpu0 = sum(float(x) for x in open(f"/proc/{bridge.pid}/stat").read().split()[13:15]) / os.sysconf("SC_CLK_TCK")
+        t0 = time.monotonic()
+        next_js = next_cam = next_cmd = t0
+        rng = np.random.default_rng(0)
+        target = np.zeros(2)
+        commands = 0
+        while time.monotonic() - t0 < seconds:
+            now = time.monotonic()
+            if now >= next_cmd:
+                target = rng.uniform(-0.9, 0.9, 2)
+                cmd.publish(robot_io.encode_command(target, ["j1", "j2"], "trajectory", 0.2))
+                commands += 1
+                next_cmd += 0.5
+            if now >= next_js:       # the arm jumps to the target: settles at once
+                js.publish(robot_io.encode_joint_state(["j1", "j2"], target, [0.0, 0.0], time.time_ns()))
+                next_js += 1 / 500
+            if now >= next_cam:
+                img.header.stamp = robot_io.stamp_from_ns(time.time_ns())
+                cam.publish(img)
+                next_cam += 1 / 30
+                rss.append((now - t0, status("VmRSS")))
+            time.sleep(max(0.0, min(next_js, next_cam, next_cmd) - time.monotonic()))
+        wall = time.monotonic() - t0
+        cpu = sum(float(x) for x in open(f"/proc/{bridge.pid}/stat").read().split()[13:15]) / os.sysconf("SC_CLK_TCK")
+        peak = status("VmHWM")
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        import signal
+        bridge.send_signal(signal.SIGINT)   # our own process, by its PID
+        try:
+            bridge.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            bridge.kill()
+            bridge.wait()
+    log = (tmp / "bridge.log").read_text()
+    ok = [line for line in log.splitlines() if "final counters" in line]
+    return {"rss_first_mb": rss[0][1], "rss_last_mb": rss[-1][1], "rss_max_mb": max(r for _, r in rss),
+            "hwm_mb": peak, "cpu_share": (cpu - cpu0) / wall, "commands": commands, "final": ok[-1] if ok else ""}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--transitions", type=int, default=150)
     ap.add_argument("--flood-seconds", type=float, default=3.0)
     ap.add_argument("--quick", action="store_true", help="50 transitions, 2 s of flooding (for the tests)")
     ap.add_argument("--core", action="store_true", help="the pure pairing core alone (no ROS)")
+    ap.add_argument("--camera", type=float, default=0.0, metavar="SECONDS",
+                    help="a live bridge with a 640x480 RGB camera at 30 Hz for SECONDS: its memory and CPU")
     args = ap.parse_args(argv)
+    if args.camera:
+        with tempfile.TemporaryDirectory(prefix="bench_robot_") as d:
+            r = camera_benchmark(args.camera, Path(d))
+        print(f"machine: {os.cpu_count()} CPU cores, load average {os.getloadavg()[0]:.1f}")
+        print("| bridge, 640x480 RGB 30 Hz + joint states 500 Hz | RSS first / last / max MB | peak (VmHWM) MB "
+              "| CPU share |")
+        print("|---|---|---|---|")
+        print(f"| {args.camera:.0f} s, {r['commands']} commands | {r['rss_first_mb']:.0f} / {r['rss_last_mb']:.0f} / "
+              f"{r['rss_max_mb']:.0f} | {r['hwm_mb']:.0f} | {r['cpu_share']:.2f} |")
+        print(r["final"])
+        return 0
     if args.core:
         print(f"machine: {os.cpu_count()} CPU cores, load average {os.getloadavg()[0]:.1f}")
         print("| pairing core | joint states/s | CPU share (1 = one core) | messages/s of CPU | samples ok / commands "

@@ -506,10 +506,26 @@ def test_zero_stamps_are_named_and_stamp_source_arrival_fixes_them():
     assert p.failures["zero_stamp"] == 1
 
 
+def test_a_backlog_is_not_taken_for_clock_skew():
+    """A starved bridge reads the reliable joint states seconds late while the best-effort scans
+    arrive fresh: no clock disagrees, and no sample may fail as clock_skew."""
+    p = Pairer(config(settle={"settle_time": 0.0, "timeout": 5.0}))
+    t = 0
+    for k in range(40):                    # 4 s of a good graph
+        t += 100 * MS
+        p.joint_state(NAMES, [0.0, 0.0], [0, 0], t, t + MS)
+        p.sensation(np.ones(3, np.float32), t, t + MS)
+    p.command([0.0, 0.0], t + 2 * MS)
+    t += 100 * MS
+    p.sensation(np.ones(3, np.float32), t + 10 * MS, t + 11 * MS)  # fresh
+    p.joint_state(NAMES, [0.0, 0.0], [0, 0], t, t + 1500 * MS)     # 1.5 s late, settles
+    assert p.samples_ok == 1 and p.failures["clock_skew"] == 0
+
+
 def test_latency_drift_warns():
     p = Pairer(config(clock={"latency_drift": 0.1, "max_skew": 10.0}))
-    for ms in range(0, 3000, 10):
-        lag = 0 if ms < 1500 else 300 * MS      # the sensor's clock steps back by 0.3 s
+    for ms in range(0, 30000, 10):
+        lag = 0 if ms < 12000 else 300 * MS     # the sensor's clock steps back by 0.3 s
         p.sensation(np.ones(3, np.float32), ms * MS - lag, ms * MS)
     assert any("sensation latency (arrival - stamp) drifted by +0.300 s" in w for w in p.warnings)
 

@@ -26,7 +26,8 @@ Semantics, the same as the simulator's (:mod:`sm_sim.exploration`):
 Clocks: ``arrival_ns`` (the bridge's receive time, or a bag's log time) drives the timeouts;
 stamps (``header`` stamps, or the arrival time for a stream with ``stamp_source: arrival``) decide
 settling and which sensation belongs to a sample. Each stream's latency (arrival minus stamp) is
-watched: when the sensation's and the joint states' differ by more than ``max_skew`` their clocks
+watched (the minimum over the last 10 s): when the sensation's and the joint states' differ by
+more than ``max_skew`` their clocks
 disagree, and a sample fails as ``clock_skew`` instead of pairing a reading from another pose; a
 latency that drifts by more than ``latency_drift`` gives a warning (:attr:`Pairer.warnings`).
 
@@ -53,7 +54,9 @@ SAMPLE_FAILURES = ("timeout", "joint_missing", "invalid_joint_state", "zero_stam
 MESSAGE_REJECTS = ("joint_missing", "invalid_joint_state", "stamp_backwards", "zero_stamp", "invalid_reading",
                    "invalid_ground_truth")
 SENSATION_BUFFER = 512
-LATENCY_WINDOW_NS = 1_000_000_000
+# A clock offset persists, a backlog (a starved process reading a reliable stream late) passes:
+# the minimum latency over 10 s sees through a backlog of a few seconds.
+LATENCY_WINDOW_NS = 10_000_000_000
 # What to do about a run whose samples all fail, by the reason (see :meth:`Pairer.diagnosis`).
 FIXES = {
     "timeout": "the arm never settled within settle.timeout: check that the controller moves on the command "
@@ -140,8 +143,8 @@ class _Stamped:
 
 
 class LatencyWatch:
-    """One stream's latency (arrival minus stamp): the minimum over the last second of arrivals
-    (transport jitter only adds), and its drift from the first such minimum."""
+    """One stream's latency (arrival minus stamp): the minimum over the last 10 s of arrivals
+    (transport jitter and backlogs only add), and its drift from the first such minimum."""
 
     def __init__(self, window_ns: int = LATENCY_WINDOW_NS) -> None:
         self.window = int(window_ns)
