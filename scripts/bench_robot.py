@@ -16,7 +16,7 @@ joint states at 500 Hz and at 1 kHz (a Franka's rate) with a 200 Hz scan, and wi
 camera at 30 Hz, with the peak of the bytes it buffers (the bridge's sensation memory).
 
 ``--camera``: a live bridge process fed a 640x480 RGB camera at 30 Hz, joint states at 500 Hz and a
-command every 0.5 s by this script; reports the bridge's resident memory (VmRSS, its peak VmHWM)
+command every 1 s by this script; reports the bridge's resident memory (VmRSS, its peak VmHWM)
 and CPU share over the run, and the samples it paired.
 
 ``python scripts/bench_robot.py [--transitions N] [--quick] [--core] [--camera]``; prints one table.
@@ -247,7 +247,7 @@ def camera_benchmark(seconds: float, tmp: Path) -> dict:
                 target = rng.uniform(-0.9, 0.9, 2)
                 cmd.publish(robot_io.encode_command(target, ["j1", "j2"], "trajectory", 0.2))
                 commands += 1
-                next_cmd += 0.5
+                next_cmd += 1.0
             if now >= next_js:       # the arm jumps to the target: settles at once
                 js.publish(robot_io.encode_joint_state(["j1", "j2"], target, [0.0, 0.0], time.time_ns()))
                 next_js += 1 / 500

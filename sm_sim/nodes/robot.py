@@ -150,6 +150,10 @@ class RobotBridgeNode(SmNode):
 
     # ------------------------------------------------------------------ outputs
     def _after(self) -> None:
+        for s in self.pairer.finished:
+            if not s.ok:
+                self._warn("sample " + s.failure, f"command {s.index} failed ({s.failure}, "
+                           f"{self.pairer.failures[s.failure]} so far){': ' + s.detail if s.detail else ''}")
         self.pairer.finished.clear()
         for w in self.pairer.warnings:
             self._warn(w.split(" ", 1)[0] + " drift", w)

@@ -373,7 +373,9 @@ class Pairer:
             raise ValueError(f"command={t.tolist()}: expected {len(self.names)} finite joint positions")
         self._clock(arrival_ns)
         if self._phase != "idle":
-            self._fail("preempted", "a new command arrived before this one settled")
+            self._fail("preempted", "a new command arrived before this one " + (
+                "settled; " + self._moving_detail() if self._phase == "moving" else
+                f"got its {'sensation' if self._sample.sensation is None else 'ground truth'}"))
         self._sample = Sample(index=self.commands, target=t)
         self.commands += 1
         self._phase = "moving"
