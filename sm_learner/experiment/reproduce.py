@@ -1,7 +1,8 @@
 """``sm-reproduce``: the paper's grid of experiments, 10 trials per case, batched, resumable.
 
-It joins the world (:mod:`sm_sim`) and the method (:mod:`sm_learner`), so it lives in the
-learner's shell (``nodes/``), not in the learning core.
+It joins the world (:mod:`sm_sim`) and the method (:mod:`sm_learner`), so it lives in
+``sm_learner/experiment/``, not in the learning core. Parts run in this process, in ``--jobs``
+child processes (one thread each), or as tasks on a Ray cluster (``--ray``, :mod:`.cluster`).
 
 Cases (``--cases`` picks some, by name):
 
@@ -482,7 +483,8 @@ def _supervise(pending, running, failed, out, mode, seed, trials, device, resume
 def run(case_names: list[str] | None = None, out: Path | str = "runs/reproduce", mode: str = "default",
         seed: int = 0, trials: int | None = None, device: str | None = None, resume: bool = True,
         progress: bool = True, figures: bool = True, jobs: int = 1, threads: int = 0,
-        summary: bool = True, part: str | None = None, scale: float = 1.0, svg: bool = False) -> dict:
+        summary: bool = True, part: str | None = None, scale: float = 1.0, svg: bool = False,
+        ray: str | None = None, gpus_per_part: float = 0.0) -> dict:
     """Run (or resume) the chosen cases; returns {case: result}. Writes results.md and figures
     (unless ``summary`` is false: a child of a parallel run leaves them to its parent)."""
     out = Path(out)
@@ -501,13 +503,17 @@ def run(case_names: list[str] | None = None, out: Path | str = "runs/reproduce",
         units = [u for c in cases for u in c.parts()]
     prog = Progress(units, progress)
     prog.say(f"{mode} schedule, cases {', '.join(names)}; output {out}"
-             + (f"; {jobs} case(s) at a time in child processes" if jobs > 1 else ""))
+             + (f"; parts as tasks on the Ray cluster {ray}" if ray else
+                f"; {jobs} part(s) at a time in child processes" if jobs > 1 else ""))
     results = {}
     try:
-        if jobs > 1:
+        if ray:
+            from .cluster import run_parts
+            run_parts(units, out, seed, prog, device, resume, ray, gpus_per_part, cpus=jobs if ray == "local" else None)
+        elif jobs > 1:
             _run_children(units, out, mode, seed, trials, device, resume, jobs, threads, prog, scale)
         for u in units:
-            res = run_case(u, out, seed, prog, device, resume=True if jobs > 1 else resume)
+            res = run_case(u, out, seed, prog, device, resume=True if (jobs > 1 or ray) else resume)
             results.setdefault(u.name, []).append(res)
     finally:
         results = {n: merge_parts(rs) for n, rs in results.items()}
@@ -549,6 +555,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--summary", default="all", choices=("all", "none"), help=argparse.SUPPRESS)
     ap.add_argument("--part", default=None, help=argparse.SUPPRESS)   # one regime of one case (--jobs child)
     ap.add_argument("--out", default="runs/reproduce")
+    ap.add_argument("--ray", default=None, metavar="ADDRESS",
+                    help="run the parts as tasks on this Ray cluster (HEAD:6379), or 'local' to start one here "
+                         "(needs pip install '.[cluster]')")
+    ap.add_argument("--ray-gpus", type=float, default=0.0, help="GPUs per part on the Ray cluster (e.g. 0.5)")
     args = ap.parse_args(argv)
     if args.paper and args.quick:
         ap.error("--paper and --quick exclude each other")
@@ -565,7 +575,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         run(names, args.out, mode, args.seed, args.trials, args.device, resume=not args.fresh,
             figures=not args.no_figures, jobs=args.jobs, threads=args.threads, summary=args.summary == "all",
-            part=args.part, scale=args.scale, svg=args.svg)
+            part=args.part, scale=args.scale, svg=args.svg, ray=args.ray, gpus_per_part=args.ray_gpus)
     except ValueError as exc:
         print(f"sm-reproduce: {exc}", file=sys.stderr)
         return 2
