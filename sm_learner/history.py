@@ -26,11 +26,12 @@ class History:
             self._f.flush()
         self._t0 = time.time()
 
-    def log(self, step: int, member: int, loss, Q_p=None, Q_h=None, lr=None) -> None:
+    def log(self, step: int, member: int, loss, Q_p=None, Q_h=None, lr=None, wall_s: float | None = None) -> None:
+        """One row; ``wall_s`` defaults to the seconds since this history was opened."""
         def fmt(x):
             return "" if x is None or (isinstance(x, float) and math.isnan(x)) else repr(float(x))
-        self._w.writerow([int(step), int(member), fmt(loss), fmt(Q_p), fmt(Q_h), fmt(lr),
-                          f"{time.time() - self._t0:.3f}"])
+        wall = time.time() - self._t0 if wall_s is None else float(wall_s)
+        self._w.writerow([int(step), int(member), fmt(loss), fmt(Q_p), fmt(Q_h), fmt(lr), f"{wall:.3f}"])
         self._f.flush()
 
     def log_trainer(self, trainer, step: int, losses, motor_grid=None, positions=None) -> list:

@@ -387,7 +387,7 @@ def make_observer(observed: Observed, namespace: str = "/"):
     from sm_msgs_py import codecs, topics
     from sm_msgs_py.errors import ContractError
 
-    node = rclpy.create_node("sm_launch", namespace=namespace)
+    node = rclpy.create_node(graph.LAUNCHER, namespace=namespace)
 
     def safe(fn):
         def cb(msg):
@@ -409,7 +409,8 @@ def make_observer(observed: Observed, namespace: str = "/"):
             observed.waiting[status.name] = status.message if status.name != "sm_recorder" else ""
 
     node.create_subscription(DiagnosticArray, topics.METRICS.name,
-                             safe(lambda m: observed.metrics.append(codecs.decode_metrics(m))), topics.METRICS.qos)
+                             safe(lambda m: observed.metrics.append({**codecs.decode_metrics(m), "_received": time.time()})),
+                             topics.METRICS.qos)
     node.create_subscription(DiagnosticArray, topics.LEARNER_STATUS.name,
                              safe(lambda m: observed.learner.update(codecs.decode_metrics(m))),
                              topics.LEARNER_STATUS.subscription_qos())
@@ -473,14 +474,14 @@ def progress_line(config: dict[str, Any], obs: Observed, elapsed: float) -> str:
 # ---------------------------------------------------------------------- outputs
 def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: list[Proc], status: str,
                   failed: list[str], elapsed: float, stalled: str = "") -> dict[str, Any]:
-    import csv
+    from sm_learner.history import History
 
-    metrics_csv = run_dir / "metrics.csv"
-    with open(metrics_csv, "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(["step", "member", "loss", "Q_p", "Q_h", "lr"])
+    metrics_csv = run_dir / "metrics.csv"  # the columns every history has (sm_learner.history.COLUMNS)
+    t0 = obs.metrics[0].get("_received", 0.0) if obs.metrics else 0.0
+    with History(metrics_csv, append=False) as history:
         for m in obs.metrics:
-            writer.writerow([int(m.get("step", -1)), 0, m.get("loss", ""), m.get("Q_p", ""), m.get("Q_h", ""), ""])
+            history.log(int(m.get("step", -1)), 0, m.get("loss"), m.get("Q_p"), m.get("Q_h"), m.get("lr"),
+                        wall_s=m.get("_received", t0) - t0)
     plots: dict[str, str] = {}
     try:
         from sm_learner.plots import plot_curves, plot_projection
