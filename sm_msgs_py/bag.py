@@ -36,7 +36,6 @@ import logging
 import os
 import re
 import sys
-import time
 import warnings
 import weakref
 from dataclasses import dataclass, field
@@ -901,10 +900,6 @@ def bag_summary(path: str | os.PathLike) -> dict:
             "end_time_ns": max(ends) if ends else None,
             "chunk_count": sum(p["chunk_count"] or 0 for p in parts),
             "damaged": any(p["damaged"] for p in parts), "error": "; ".join(p["error"] for p in parts if p["error"])}
-
-
-def now_ns() -> int:
-    return time.time_ns()
 
 
 if __name__ == "__main__":

@@ -98,7 +98,6 @@ class SimulatorNode(SmNode):
         self.kind = self.world.sensation_kind
         self.joint_names = list(self.world.joint_names)
         self.low, self.high = self.world.motor_low, self.world.motor_high
-        self.sensation_topic_type = topics.sensation_type(self.kind)
 
         self.description = world_description(self.world, regime)
         latched = topics.LATCHED_QOS
@@ -122,7 +121,6 @@ class SimulatorNode(SmNode):
         self.messages = 0
         self.published = 0
         self._status_at = 0.0
-        self._pending: list[codecs.Transitions] = []
         self._rows: list = []
         self.create_subscription(JointState, topics.MOTOR_COMMAND.name,
                                  self.guarded(topics.MOTOR_COMMAND.name, self.on_command), stream)
