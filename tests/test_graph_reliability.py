@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import json
 import re
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -201,7 +199,15 @@ def test_faults_leave_every_node_running_and_the_run_honest(tmp_path, ros_node):
             assert diags[name].get("unexpected", 0) == 0, (name, diags[name], logs())
         # the recorder dies without warning: the bag reads to its last flushed chunk, and repairs
         written = diags["sm_recorder"]["messages_written"]
-        time.sleep(1.0)
+
+        def readable() -> int:  # what the bag file holds so far (the recorder flushes every 0.5 s)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", BagDamagedWarning)
+                try:
+                    return sum(1 for _ in BagReader(bag_path).messages(decode=False))
+                except Exception:  # noqa: BLE001 - a chunk being written: read again
+                    return 0
+        assert wait_for(lambda: readable() >= written, 120, 0.5), (readable(), written, logs())
         procs["recorder"].send_signal(_signal.SIGKILL)
         procs["recorder"].wait(timeout=30)
     finally:

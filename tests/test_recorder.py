@@ -6,8 +6,11 @@ import sys
 import pytest
 from mcap.reader import make_reader
 
-from sm_msgs_py import bag, cdr
+from diagnostic_msgs.msg import DiagnosticArray
+
+from sm_msgs_py import bag, cdr, topics
 from proc_util import REPO, reap, start, wait_for
+from test_graph import ros_node, spin_until  # noqa: F401 - the fixture
 
 sys.path.insert(0, str(REPO / "tests" / "procs"))
 from bag_messages import latched_message, stream_messages  # noqa: E402
@@ -21,7 +24,15 @@ def _log_has(path, text):
 
 @pytest.mark.integration
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_recorder_writes_indexed_bag_of_raw_bytes(tmp_path, sig):
+def test_recorder_writes_indexed_bag_of_raw_bytes(tmp_path, sig, ros_node):
+    diags: dict[str, float] = {}
+
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name == "sm_recorder":
+                diags.update({kv.key: float(kv.value) for kv in st.values})
+
+    ros_node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, on_diag, topics.DIAGNOSTICS.qos)
     out = tmp_path / "rec" / "run.mcap"
     env = {"PYTHONPATH": str(REPO / "tests" / "procs")}
     pub_log, rec_log = tmp_path / "pub.log", tmp_path / "rec.log"
@@ -32,9 +43,10 @@ def test_recorder_writes_indexed_bag_of_raw_bytes(tmp_path, sig):
         rec = start(["-m", "sm_msgs_py.nodes.recorder", "--ros-args", "-p", f"output:={out}"], rec_log)
         procs.insert(0, rec)
         assert wait_for(lambda: _log_has(pub_log, "done"), 45), pub_log.read_text() + rec_log.read_text()
-        assert wait_for(lambda: _log_has(rec_log, "recording /sm/sensation"), 5), rec_log.read_text()
-        import time
-        time.sleep(1.0)  # reliable delivery of the last messages
+        assert wait_for(lambda: _log_has(rec_log, "recording /sm/sensation"), 30), rec_log.read_text()
+        # every message delivered: the recorder's own counters say so (a busy machine delays them)
+        want = {"written/sm/transitions": COUNT, "written/sm/joint_states": COUNT, "written/sm/sensation": COUNT}
+        assert spin_until(ros_node, lambda: all(diags.get(k, 0) >= n for k, n in want.items()), 120), diags
         rec.send_signal(sig)
         rc = rec.wait(timeout=20)
     finally:
