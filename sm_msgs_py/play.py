@@ -17,6 +17,9 @@ messages stay as recorded (the robot bridge pairs on those).
 * it waits (``--wait`` seconds, default 10) until every played topic has a subscriber, and says
   which have none when it starts without them.
 * ``--loop`` plays again until Ctrl-C (stamps then go back in time: the bridge counts that).
+* a topic of a command type (``JointTrajectory``, ``Float64MultiArray``: what a ros2_control
+  controller moves an arm on) is refused unless ``--allow-commands``: replaying a robot session
+  would otherwise drive the real arm.
 """
 from __future__ import annotations
 
@@ -35,6 +38,8 @@ from .bag import bag_files
 
 
 _RELIABILITY = {"reliable": "RELIABLE", "1": "RELIABLE", "best_effort": "BEST_EFFORT", "2": "BEST_EFFORT"}
+# the types a controller moves an arm on: never replayed onto a live graph unless asked
+COMMAND_TYPES = ("trajectory_msgs/msg/JointTrajectory", "std_msgs/msg/Float64MultiArray")
 _DURABILITY = {"transient_local": "TRANSIENT_LOCAL", "1": "TRANSIENT_LOCAL", "volatile": "VOLATILE", "2": "VOLATILE"}
 
 
@@ -88,7 +93,7 @@ def read_bag(files: Sequence[Path], wanted: Optional[set]) -> tuple[dict, list]:
 
 
 def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, loop: bool = False,
-         wait: float = 10.0, quiet: bool = False) -> dict[str, int]:
+         wait: float = 10.0, quiet: bool = False, allow_commands: bool = False) -> dict[str, int]:
     """Publish the bag's messages; returns the count published per topic."""
     if rate < 0:
         raise ValueError(f"rate={rate}: must be 0 (as fast as subscribers take it) or positive")
@@ -106,6 +111,11 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
         missing = sorted(wanted - set(channels))
         if missing:
             raise ValueError(f"--topics: {missing} not in {bag} (it has {sorted(channels)})")
+    commands = sorted(t for t, (type_name, _) in channels.items() if type_name in COMMAND_TYPES)
+    if commands and not allow_commands:
+        raise ValueError(f"{bag} holds command topics {commands} ({', '.join(sorted({channels[t][0] for t in commands}))}"
+                         f"): playing them would drive a live arm; leave them out with --topics, or pass "
+                         f"--allow-commands when no arm listens")
     say = (lambda text: None) if quiet else (lambda text: print(f"[sm-play] {text}", flush=True))
     from rclpy.signals import SignalHandlerOptions
 
@@ -182,9 +192,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--loop", action="store_true", help="play again until Ctrl-C")
     ap.add_argument("--wait", type=float, default=10.0, help="seconds to wait for subscribers before playing")
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--allow-commands", action="store_true",
+                    help="also play command topics (JointTrajectory, Float64MultiArray): only when no arm listens")
     args = ap.parse_args(argv)
     try:
-        play(args.bag, args.topics, args.rate, args.loop, args.wait, args.quiet)
+        play(args.bag, args.topics, args.rate, args.loop, args.wait, args.quiet, args.allow_commands)
     except (FileNotFoundError, ValueError) as exc:
         print(f"sm-play: error: {exc}", file=sys.stderr)
         return 2

@@ -159,3 +159,31 @@ def test_missing_topic_is_a_clear_error(session, tmp_path, capsys):
     config.write_text(yaml.safe_dump({**CONFIG, "sensation": {**CONFIG["sensation"], "topic": "/camera"}}))
     rc = replay_main([str(folder), "--robot", str(config), "--out", str(tmp_path / "x"), "--steps", "5", "--quiet"])
     assert rc == 2 and "no /camera topic" in capsys.readouterr().err
+
+
+def test_sm_play_refuses_command_topics_unless_allowed(session, capsys):
+    """Playing a robot session's bag onto a live graph drove the real arm: the command topic is
+    now refused (before anything is published) unless --allow-commands."""
+    from sm_msgs_py.play import main as play_main, play
+    folder = session[0]
+    with pytest.raises(ValueError, match=r"command topics \['/arm_controller/joint_trajectory'\].*--allow-commands"):
+        play(str(folder))
+    assert play_main([str(folder), "--topics", "/arm_controller/joint_trajectory", "/scan"]) == 2
+    assert "would drive a live arm" in capsys.readouterr().err
+
+
+def test_each_bag_given_is_its_own_session(session, tmp_path):
+    """Two bags given together shared one pairer: a first half left at the end of one paired with
+    the next bag's first command, and every pair after it was shifted. Now each bag is a session."""
+    from sm_sim.nodes.robot_bag import pair_robot_bags
+    folder, _, _, expected, _ = session
+    msgs, _, _ = synthesise()
+    starts = [i for i, m in enumerate(msgs) if m[0] == "/arm_controller/joint_trajectory"]
+    odd = write_rosbags(tmp_path / "odd_bag", msgs[: starts[3]], single_file=False)   # 3 commands: ends on a half
+    cfg = robot_config_from_dict(CONFIG)
+    two = pair_robot_bags([odd, folder], cfg)
+    assert two.counters["sessions"] == 2 and two.counters["commands"] == 3 + 2 * PAIRS
+    pairs = {np.float32(m_t).tobytes(): np.float32(m_t1) for m_t, m_t1, _ in expected}
+    assert len(two.m_t) > 0
+    for m_t, m_t1 in zip(two.m_t, two.m_t1):     # every transition is one of the session's own pairs
+        np.testing.assert_array_equal(pairs[m_t.tobytes()], m_t1)
