@@ -138,6 +138,7 @@ def resolve_robot(config: dict[str, Any], args: argparse.Namespace) -> None:
     params.setdefault("evaluator", {}).setdefault("ground_truth", cfg.ground_truth is not None)
     if args.dry_run:
         params.setdefault("explorer", {})["dry_run"] = True
+        config["dry_run"] = True
     # the arm's controller and the bridge, and the recorder (which subscribes once the explorer's
     # publisher shows up): no command goes out before all of them listen, so the bag holds every one
     params.setdefault("explorer", {}).setdefault("command_subscribers", 2 + ("recorder" in config["nodes"]))
@@ -542,10 +543,31 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
     }
     if config.get("robot"):
         summary["robot"] = robot_summary(config, sim)
+        if config.get("dry_run"):  # nothing reached the arm: not a completed run
+            printed = int(obs.diagnostics.get("sm_explorer", {}).get("sent_commands", 0))
+            summary["dry_run"] = {"commands_printed": printed, "sent_to_arm": 0}
+            if summary["status"] == "completed":
+                summary["status"] = "dry run"
         if q_unavailable(config):
             summary["final"]["Q"] = "unavailable: the robot config names no ground-truth source"
     write_json(run_dir / "summary.json", summary, default=float)
     return summary
+
+
+def echo_dry_run(explorer: "Proc", seen: int) -> int:
+    """Print the explorer's new ``dry run:`` lines (each command, its duration and peak joint
+    velocity) on the console; returns the log offset read so far."""
+    try:
+        with open(explorer.log, "rb") as f:
+            f.seek(seen)
+            chunk = f.read()
+    except OSError:
+        return seen
+    end = chunk.rfind(b"\n") + 1
+    for line in chunk[:end].decode(errors="replace").splitlines():
+        if "dry run" in line:
+            print("[sm-launch] " + line.split("]: ", 1)[-1], flush=True)
+    return seen + end
 
 
 def robot_summary(config: dict[str, Any], sim: dict[str, float]) -> dict[str, Any]:
@@ -719,6 +741,7 @@ def main(argv: list[str] | None = None) -> int:
             procs.append(start_node("explorer", config, run_dir, env))
         (run_dir / "pids.json").write_text(json.dumps({p.name: p.popen.pid for p in procs}))
         next_status = 0.0
+        dry_seen = 0
         done_since: float | None = None
         stall = launch_checks.StallWatch(args.stall_timeout, time.monotonic(),
                                          tuple(launch_checks.NODE_NAMES[n] for n in config["nodes"] if n in launch_checks.NODE_NAMES))
@@ -745,6 +768,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(progress_line(config, obs, now - t0), flush=True)
                 next_status = now + args.status_period
             explorer = next((p for p in procs if p.name == "explorer"), None)
+            if config.get("dry_run") and explorer is not None:  # the commands on the console, not only in the log
+                dry_seen = echo_dry_run(explorer, dry_seen)
             target = int(config["_params"]["explorer"].get("transitions", 0) or 0)
             collecting = explorer is not None and target > 0 and explorer.popen.poll() is None
             if "learner" in present and not collecting:
