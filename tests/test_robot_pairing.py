@@ -680,3 +680,24 @@ def test_images_are_resized_when_paired():
     assert p.samples_ok == 1 and p.finished[-1].sensation.shape == (18,) and np.all(p.finished[-1].sensation == 1)
     with pytest.raises(RobotConfigError, match=r"sensation.size=18: a 4x4 image"):
         config(sensation={"type": "Image", "size": 18, "resize": [4, 4]})
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.sampled_from(["given", "nan", "none"]), st.sampled_from([0.0, 0.0003]), st.booleans(),
+       st.sampled_from([0, 2 * MS, -2 * MS, 3_000_000_000]), st.integers(0, 2**31 - 1))
+def test_realistic_streams_never_mispair(velocity, noise, split, skew, seed):
+    """Whatever mix of driver habits: every transition's sensations are the readings at its two
+    commanded states (a reading from another pose is a failure, never a transition)."""
+    rng = np.random.default_rng(seed)
+    p = Pairer(config(settle={"settle_time": 0.04}))
+    arm = RealArm(p, velocity=velocity, noise=noise, split=split, scan_skew_ns=skew, seed=seed)
+    targets = [rng.uniform(-0.9, 0.9, 2) for _ in range(6)]
+    for tg in targets:
+        arm.command(tg)
+    p.end()
+    tr = _assert_no_mispairing(p, targets)
+    assert p.attempted == 3 == p.valid + p.discarded
+    if skew == 3_000_000_000:
+        assert not tr and p.failures["clock_skew"] == 6
+    else:
+        assert len(tr) == 3, (p.failures, p.rejected)
