@@ -39,6 +39,9 @@ NODES: tuple[NodeSpec, ...] = (
              awaited=False),
     NodeSpec("fake_arm", "sm_fake_arm", "sm_sim.nodes.fake_arm", "sm-fake-arm", 2,
              (t.DIAGNOSTICS,), (), "a stand-in ros2_control arm: commands in, /joint_states and /scan out"),
+    NodeSpec("mujoco_arm", "sm_mujoco_arm", "sm_sim.nodes.mujoco_arm", "sm-mujoco-arm", 2,
+             (t.DIAGNOSTICS,), (), "a 3-D arm with dynamics (MuJoCo) behind the ros2_control interface: "
+             "commands in, /joint_states, /scan, /tip_position out"),
     NodeSpec("simulator", "sm_simulator", "sm_sim.nodes.simulator", "sm-simulator", 1,
              (t.WORLD_DESCRIPTION, t.PROBE_MOTOR, t.PROBE_POSITION, t.JOINT_STATES, t.SENSATION, t.TRANSITIONS,
               t.TRANSLATION, t.SIMULATOR_STATUS, t.WORLD_MARKERS, t.DIAGNOSTICS),

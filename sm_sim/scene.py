@@ -150,4 +150,8 @@ def scene(world: World, motor: Any, translation: Any, sensation: Any = None) -> 
         return arm_scene(world, motor, translation, sensation)
     if isinstance(world, DiscreteWorld):
         return discrete_scene(world, motor, translation, sensation)
+    from .worlds.mujoco_arm import MujocoArmWorld
+    if isinstance(world, MujocoArmWorld):
+        from .worlds.mujoco_scene import mujoco_arm_scene  # its markers need no MuJoCo import
+        return mujoco_arm_scene(world, motor, translation, sensation)
     raise TypeError(f"no scene for world {world!r}")

@@ -1,6 +1,7 @@
 """sm-reproduce in quick mode: the whole pipeline (every case, figures, results.md, statistics),
 its resume after an interruption, and its CLI alias scripts/reproduce.py."""
 import json
+import re
 import subprocess
 import sys
 
@@ -25,7 +26,7 @@ def quick_run(tmp_path_factory):
 def test_quick_mode_runs_every_case_and_writes_results(quick_run):
     out, results = quick_run
     assert set(results) == set(CASES) == {"discrete", "arm", "arm_rgb_h25", "arm_rgb_h3",
-                                          "discrete_MTM_selu", "discrete_MTM_relu"}
+                                          "discrete_MTM_selu", "discrete_MTM_relu", "mujoco_arm", "mujoco_arm_h8"}
     for name, res in results.items():
         case = rp.schedule("quick")[name]
         assert res["steps_done"] == case.steps
@@ -46,9 +47,10 @@ def test_quick_mode_runs_every_case_and_writes_results(quick_run):
     for name in CASES:
         assert f"| {name} |" in md
     assert "≈ 0.014" in md and "Machine:" in md and "Missing" not in md
+    assert re.search(r"^Wall time of the run: \d+h\d\dm ", md, re.M), md
     # Two trials per regime cannot reach p < 0.01 (the exact one-sided U test's smallest p is 1/6).
     verdict_rows = [line for line in md.splitlines() if "Q_p(MM" in line]
-    assert len(verdict_rows) == 4 and all("NOT shown" in r for r in verdict_rows)
+    assert len(verdict_rows) == 8 and all("NOT shown" in r for r in verdict_rows)
     figs = out / "figures"
     for name in CASES:
         assert (figs / f"{name}_curves.png").stat().st_size > 5000

@@ -27,6 +27,7 @@ from typing import Any
 import yaml
 
 from sm_msgs_py import graph, ros_env
+from sm_sim.worlds import WORLDS
 
 from . import checks as launch_checks
 from .outputs import write_json
@@ -62,7 +63,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="sm-launch", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--config", help="YAML run config (defaults: sm_learner/experiment/launch_default.yaml)")
-    ap.add_argument("--world", choices=("discrete", "arm", "arm_rgb"))
+    ap.add_argument("--world", choices=WORLDS)
     ap.add_argument("--exploration", choices=("MTM", "MM", "MMT"))
     ap.add_argument("--seed", type=int, help="run seed; every node's seed derives from it")
     ap.add_argument("--transitions", type=int, help="valid transitions the explorer collects")

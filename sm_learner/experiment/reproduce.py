@@ -10,7 +10,9 @@ Cases (``--cases`` picks some, by name):
 * ``arm``: the arm in a room (10 distance sensors) under MTM, MM and MMT;
 * ``arm_rgb_h25`` and ``arm_rgb_h3``: the arm with the 16-pixel RGB camera under MMT, dim_H 25 and 3;
 * ``discrete_MTM_selu`` and ``discrete_MTM_relu``: the discrete world under MTM over a longer
-  run, SELU against ReLU (the paper's Q_h overshoot).
+  run, SELU against ReLU (the paper's Q_h overshoot);
+* ``mujoco_arm`` and ``mujoco_arm_h8`` (beyond the paper, when the mujoco extra is installed): the
+  3-D MuJoCo arm in a room under MTM, MM and MMT, dim_H 3 and 8.
 
 Every (regime, trial) pair of a case is one member of one batched :class:`Trainer`, on its own
 dataset. Trial k draws every random parameter again: world seed, exploration seed and learner
@@ -138,7 +140,17 @@ def schedule(mode: str = "default", trials: int | None = None, scale: float = 1.
         Case("discrete_MTM_selu", "discrete", ("MTM",), st["long"], n, tr, activation="selu", **kw),
         Case("discrete_MTM_relu", "discrete", ("MTM",), st["long"], n, tr, activation="relu", **kw),
     ]
+    if mujoco_available():  # beyond the paper: the 3-D arm with dynamics (the optional mujoco extra)
+        cases += [Case("mujoco_arm", "mujoco_arm", ("MTM", "MM", "MMT"), st["arm"], n, tr, **kw),
+                  Case("mujoco_arm_h8", "mujoco_arm", ("MTM", "MM", "MMT"), st["arm"], n, tr, dim_h=8, **kw)]
     return {c.name: c for c in cases}
+
+
+def mujoco_available() -> bool:
+    """Whether the mujoco_arm cases can run here (``pip install '.[mujoco]'``)."""
+    import importlib.util
+
+    return importlib.util.find_spec("mujoco") is not None
 
 
 def _fmt_s(s: float) -> str:
@@ -305,7 +317,7 @@ HYPOTHESES = (("MM", "MTM"), ("MMT", "MM"))
 def verdicts(results: dict[str, dict], alpha: float = 0.01) -> list[dict]:
     """Q_p(MM) < Q_p(MTM) and Q_p(MMT) < Q_p(MM) in each setup that ran all three regimes."""
     rows = []
-    for name in ("discrete", "arm"):
+    for name in ("discrete", "arm", "mujoco_arm", "mujoco_arm_h8"):
         res = results.get(name)
         if res is None or not all(r in res["regimes"] for r in ("MTM", "MM", "MMT")):
             continue
@@ -322,7 +334,8 @@ def _ms(v, fmt=".4f") -> str:
     return f"{v.mean():{fmt}} ± {v.std():{fmt}}"
 
 
-def results_markdown(cases: list[Case], results: dict[str, dict], mode: str, alpha: float = 0.01) -> str:
+def results_markdown(cases: list[Case], results: dict[str, dict], mode: str, alpha: float = 0.01,
+                     wall_s: float | None = None) -> str:
     lines = [f"# Reproduction results ({mode} schedule)", "",
              f"Machine: {platform.node() or '?'}, {platform.platform()}, {os.cpu_count()} CPU core(s) visible, "
              f"torch {torch.__version__} ({torch.get_num_threads()} thread(s)), device "
@@ -355,6 +368,12 @@ def results_markdown(cases: list[Case], results: dict[str, dict], mode: str, alp
               "run at the same time, so the run's wall time is shorter): " + ", ".join(
         f"{n} {_fmt_s(r['wall_s'])}" for n, r in results.items()) +
         f"; total {_fmt_s(sum(r['wall_s'] for r in results.values()))}.", ""]
+    if wall_s is not None:
+        h, m = divmod(int(round(wall_s / 60)), 60)
+        lines += [f"Wall time of the run: {h}h{m:02d}m (this invocation, from its start to its last part; parts "
+                  "finished by an earlier invocation are not in it).", ""]
+    if not mujoco_available():
+        lines += ["The mujoco_arm cases (the 3-D arm, beyond the paper) did not run: `pip install '.[mujoco]'`.", ""]
     if missing:
         lines += [f"**Missing (not run or not finished): {', '.join(missing)}.**", ""]
     lines += [f"## Hypotheses (one-sided Mann-Whitney U over the trials, significance level {alpha})", "",
@@ -518,7 +537,8 @@ def run(case_names: list[str] | None = None, out: Path | str = "runs/reproduce",
     finally:
         results = {n: merge_parts(rs) for n, rs in results.items()}
         if summary:
-            write_atomic(out / "results.md", results_markdown(cases, results, mode))
+            write_atomic(out / "results.md", results_markdown(cases, results, mode,
+                                                              wall_s=time.time() - prog.t0))
             if figures and results:
                 prog.say("figures ...")
                 make_figures(cases, results, out, out / "figures", jobs, svg)

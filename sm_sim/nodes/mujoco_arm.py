@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState, LaserScan
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from sm_msgs_py import topics
+from sm_msgs_py import graph, topics
 from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import SmNode, run
 
@@ -68,7 +68,7 @@ def trajectory_points(msg: JointTrajectory, names: list[str]) -> list[tuple]:
 
 class MujocoArmNode(SmNode):
     def __init__(self) -> None:
-        super().__init__("sm_mujoco_arm")
+        super().__init__(graph.ros_name("mujoco_arm"))
         p = self.param
         controller = str(p("controller", "arm_controller", "controller name: /<controller>/joint_trajectory, /commands"))
         seed = int(p("seed", 0, "seed of the room and of the scene translations", low=0))

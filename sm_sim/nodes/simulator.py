@@ -31,7 +31,7 @@ from sm_msgs_py import codecs, graph, topics
 from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import SmNode, run
 
-from sm_sim import Exploration, SimConfigError, make_world
+from sm_sim import WORLDS, Exploration, SimConfigError, make_world
 from sm_sim.scene import scene
 
 _SENSATION_MSG = {"distance": "LaserScan", "rgb": "Image", "abstract": "Float32MultiArray"}
@@ -69,8 +69,7 @@ def world_description(world, exploration: str) -> codecs.WorldDescription:
 class SimulatorNode(SmNode):
     def __init__(self) -> None:
         super().__init__(graph.ros_name("simulator"))
-        world_name = self.param("world", "discrete", "world: discrete | arm | arm_rgb",
-                                choices=("discrete", "arm", "arm_rgb"))
+        world_name = self.param("world", "discrete", "world: " + " | ".join(WORLDS), choices=WORLDS)
         seed = self.param("seed", 0, "seed of the world, the motor-independent translations and everything else",
                           low=0)
         regime = self.param("exploration", "MMT", "exploration regime: MTM | MM | MMT", choices=("MTM", "MM", "MMT"))
