@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import re
 import struct
-from functools import lru_cache
-from importlib import import_module
 from typing import Any
 
 import numpy as np
@@ -27,12 +25,6 @@ _PRIMITIVES: dict[str, tuple[str, int]] = {
 _SEQ = re.compile(r"^sequence<(.+?)(?:,\s*\d+)?>$")
 _ARR = re.compile(r"^(.+)\[(\d+)\]$")
 _BOUNDED_STR = re.compile(r"^string<\d+>$")
-
-
-@lru_cache(maxsize=None)
-def _message_class(type_name: str) -> type:
-    pkg, name = type_name.split("/")
-    return getattr(import_module(f"{pkg}.msg"), name)
 
 
 class _Writer:
