@@ -85,7 +85,7 @@ def recorded(run_dir):
             rows.append(codecs.decode_transitions(m.message, 3, 10))
         elif m.topic == topics.ROBOT_SCENE:
             scenes.append([m.message.point.x, m.message.point.y])
-        elif m.message.points:
+        elif m.message.header.frame_id != "sm_hold":
             commands += 1
         else:
             holds += 1      # the explorer's hold on stop: no sample

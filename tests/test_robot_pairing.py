@@ -614,9 +614,12 @@ def test_trajectory_commands_stop_at_rest_and_the_hold_is_no_sample():
     (pt,) = msg.points
     assert list(pt.velocities) == [0.0, 0.0] and list(pt.accelerations) == [0.0, 0.0]
     assert pt.time_from_start.sec == 2 and pt.time_from_start.nanosec == 500_000_000
-    hold = robot_io.encode_hold(NAMES)
-    assert robot_io.is_hold(hold) and not hold.points and list(hold.joint_names) == NAMES
+    hold = robot_io.encode_hold([0.3, 0.4], NAMES, 1.5)
+    assert robot_io.is_hold(hold) and list(hold.joint_names) == NAMES and hold.header.frame_id == "sm_hold"
+    (pt,) = hold.points
+    assert list(pt.positions) == [0.3, 0.4] and list(pt.velocities) == [0.0, 0.0] and pt.time_from_start.sec == 1
     assert not robot_io.is_hold(msg)
+    assert robot_io.is_hold(robot_io.JointTrajectory())   # an empty trajectory takes no sample either
 
 
 def test_forward_commands_need_a_max_step():

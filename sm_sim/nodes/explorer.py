@@ -207,15 +207,17 @@ class ExplorerNode(SmNode):
         return True
 
     def close(self) -> None:
-        """On any stop (Ctrl-C, the target reached, a failure), ask the controller to hold."""
+        """On any stop (Ctrl-C, the target reached, a failure), ask the controller to hold: a move to
+        the arm's last measured pose (marked ``sm_hold``: no sample), timed within the limits."""
         if self.robot is None or self.dry_run or self.pub_robot is None:
             return
-        if self.robot["type"] == "trajectory":
-            msg = robot_io.encode_hold(self.desc.joint_names)
-        elif self.robot_pose is not None:
-            msg = robot_io.encode_command(self.robot_pose, self.desc.joint_names, "forward")
+        pose = self.robot_pose if self.robot_pose is not None else self.motion.last_target
+        if pose is None:
+            return      # nothing was ever sent, and the pose is unknown
+        if self.robot["type"] == "trajectory":   # stay where the arm is, within the joint limits
+            msg = robot_io.encode_hold(pose, self.desc.joint_names, self.motion.plan(pose).duration)
         else:
-            return
+            msg = robot_io.encode_command(pose, self.desc.joint_names, "forward")
         try:
             self.pub_robot.publish(msg)
             self.holds_sent += 1

@@ -11,7 +11,8 @@ ground truth: the sensor's position (``/tip_position``, PointStamped) and the sc
 (``/scene_translation``, one message per change), which moves as an MM-, MMT- or MTM-like scene.
 
 A trajectory point with zero velocity and acceleration is followed as a rest-to-rest quintic (as
-joint_trajectory_controller does); a trajectory without points is a hold (the arm stops).
+joint_trajectory_controller does); the explorer's hold (``sm_hold``) or an empty trajectory stops
+the arm where it is.
 
 Realistic options (what real drivers do, README "Connect your arm"): ``clock_offset`` (the
 sensor's clock runs that many seconds ahead of the joint states'), ``position_only`` (NaN

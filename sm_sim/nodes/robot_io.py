@@ -81,16 +81,21 @@ def encode_command(positions: Sequence[float], joint_names: Sequence[str], comma
     return msg
 
 
+HOLD_FRAME = "sm_hold"   # header.frame_id of the explorer's stop command: the bridge takes no sample
+
+
 def is_hold(msg: Any) -> bool:
-    """An empty JointTrajectory: joint_trajectory_controller stops and holds where it is."""
-    return isinstance(msg, JointTrajectory) and not msg.points
+    """The explorer's stop (a trajectory marked ``sm_hold``), or an empty JointTrajectory: no sample."""
+    return isinstance(msg, JointTrajectory) and (not msg.points or msg.header.frame_id == HOLD_FRAME)
 
 
-def encode_hold(joint_names: Sequence[str]) -> JointTrajectory:
-    """The stop command of a trajectory controller: a trajectory without points (the controller
-    cancels what it is doing and holds the current position)."""
-    msg = JointTrajectory()
-    msg.joint_names = list(joint_names)
+def encode_hold(positions: Sequence[float], joint_names: Sequence[str], duration: float) -> JointTrajectory:
+    """The stop command for a trajectory controller: one point at ``positions`` (the arm's last
+    measured pose) with zero velocity and acceleration, reached in ``duration`` s (from the joint
+    limits), marked ``sm_hold`` so the bridge takes no sample. (joint_trajectory_controller rejects
+    an empty trajectory, so that is no way to stop it.)"""
+    msg = encode_command(positions, joint_names, "trajectory", duration)
+    msg.header.frame_id = HOLD_FRAME
     return msg
 
 
