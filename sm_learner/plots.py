@@ -83,16 +83,17 @@ def plot_projection(h, p, out_png, title: str | None = None) -> Path:
         ax0 = fig.add_subplot(1, 2, 1)
         ax0.scatter(h[:, 0], h[:, 1] if h.shape[1] > 1 else np.zeros(len(h)), c="tab:red", s=10)
     ax0.set_title("representation h")
-    _position_panel(fig.add_subplot(1, 2, 2), proj, p, "affine projection of h into P space")
+    _position_panel(_axes(fig, 2, 2, p.shape[1]), proj, p, "affine projection of h into P space")
     return _save(fig, out_png, title)
 
 
 def _position_panel(ax, h_in_p, p, title: str) -> None:
-    """P space: ground-truth p (circles), h projected into P (dots), error lines between them."""
+    """P space: ground-truth p (circles), h projected into P (dots), error lines between them;
+    a 3-D P (the mujoco_arm world's tip) on 3-D axes (see ``_axes``)."""
     _links(ax, h_in_p, p, lw=0.6)
-    ax.scatter(p[:, 0], p[:, 1], facecolors="none", edgecolors="tab:blue", s=50, label="p (ground truth)")
-    ax.scatter(h_in_p[:, 0], h_in_p[:, 1], c="tab:red", s=8, label="h projected into P")
-    ax.set_aspect("equal", adjustable="datalim")
+    _scatter(ax, p, facecolors="none", edgecolors="tab:blue", s=50, label="p (ground truth)")
+    _scatter(ax, h_in_p, c="tab:red", s=8, label="h projected into P")
+    _equal_aspect(ax, p)
     ax.legend(fontsize=7, loc="upper right")
     ax.set_title(title)
 
@@ -126,8 +127,16 @@ def _scatter(ax, x, **kw):
         ax.scatter(x[:, 0], x[:, 1] if x.shape[1] > 1 else np.zeros(len(x)), **kw)
 
 
-def _axes(fig, n, i, dim):
-    return fig.add_subplot(1, n, i, projection="3d") if dim >= 3 else fig.add_subplot(1, n, i)
+def _axes(fig, n, i, dim, rows: int = 1):
+    return fig.add_subplot(rows, n, i, projection="3d") if dim >= 3 else fig.add_subplot(rows, n, i)
+
+
+def _equal_aspect(ax, p) -> None:
+    """Equal scale on every axis of P, so distances look like distances (2-D or 3-D axes)."""
+    if getattr(ax, "name", "") == "3d":
+        ax.set_box_aspect(np.ptp(np.asarray(p, dtype=np.float64)[:, :3], axis=0) + 1e-9)
+    else:
+        ax.set_aspect("equal", adjustable="datalim")
 
 
 def plot_paper_projection(motor, h, p, out_png, title: str | None = None, svg: bool = False) -> Path:
@@ -152,7 +161,7 @@ def plot_paper_projection(motor, h, p, out_png, title: str | None = None, svg: b
     _scatter(ax, ph3, facecolors="none", edgecolors="tab:blue", s=30, label="p projected into H")
     ax.set_title("representation space H" + (f" (3 principal axes of {h.shape[1]})" if h.shape[1] > 3 else ""))
     ax.legend(fontsize=7, loc="upper right")
-    _position_panel(fig.add_subplot(1, 3, 3), h_in_p, p, "position space P")
+    _position_panel(_axes(fig, 3, 3, p.shape[1]), h_in_p, p, "position space P")
     return _save(fig, out_png, title, svg)
 
 
@@ -166,9 +175,9 @@ def plot_spread(hs, ps, labels, out_png, title: str | None = None, svg: bool = F
         _scatter(ax, h, c="tab:red", s=6)
         ax.set_title(f"{lab}: h")
         proj = affine_projection(h, p)
-        ax = fig.add_subplot(2, n, n + i + 1)
-        ax.scatter(p[:, 0], p[:, 1], facecolors="none", edgecolors="tab:blue", s=30)
-        ax.scatter(proj[:, 0], proj[:, 1], c="tab:red", s=5)
-        ax.set_aspect("equal", adjustable="datalim")
+        ax = _axes(fig, n, n + i + 1, np.shape(p)[1], rows=2)
+        _scatter(ax, p, facecolors="none", edgecolors="tab:blue", s=30)
+        _scatter(ax, proj, c="tab:red", s=5)
+        _equal_aspect(ax, p)
         ax.set_title(f"{lab}: h projected into P")
     return _save(fig, out_png, title, svg)

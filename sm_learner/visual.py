@@ -36,26 +36,29 @@ def encoding_points(h: Any) -> tuple[np.ndarray, bool]:
 
 
 def position_colours(p: Any) -> np.ndarray:
-    """(N, 3) RGB in [0, 1] from the true 2-D positions: red grows with x, green with y, blue with
-    neither, so neighbours in P share a colour and the topology of h shows at a glance."""
+    """(N, 3) RGB in [0, 1] from the true positions, so neighbours in P share a colour and the
+    topology of h shows at a glance. 2-D: red grows with x, green with y, blue with neither; 3-D
+    (the mujoco_arm world): red with x, green with y, blue with z."""
     p = np.asarray(p, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] < 2:
-        raise ValueError(f"p must be (N, 2), got shape {p.shape}")
-    lo, hi = p[:, :2].min(axis=0), p[:, :2].max(axis=0)
-    u = (p[:, :2] - lo) / np.where(hi > lo, hi - lo, 1.0)
-    return np.stack([0.1 + 0.85 * u[:, 0], 0.1 + 0.85 * u[:, 1], 0.9 - 0.8 * u.mean(axis=1)], axis=1)
+        raise ValueError(f"p must be (N, 2) or (N, 3), got shape {p.shape}")
+    d = min(p.shape[1], 3)
+    lo, hi = p[:, :d].min(axis=0), p[:, :d].max(axis=0)
+    u = (p[:, :d] - lo) / np.where(hi > lo, hi - lo, 1.0)
+    blue = 0.1 + 0.85 * u[:, 2] if d == 3 else 0.9 - 0.8 * u.mean(axis=1)
+    return np.stack([0.1 + 0.85 * u[:, 0], 0.1 + 0.85 * u[:, 1], blue], axis=1)
 
 
 def projection_markers(h: Any, p: Any, label: str = "") -> tuple[list[dict], np.ndarray]:
     """Marker specs of Fig. 4 (right): p (grey), the affine projection of h into P (the one Q_p
     measures, coloured by p like the point cloud), and a line from each projection to its p; returns
-    (specs, projection (N, 2))."""
+    (specs, projection (N, dim P)). P may be 2-D (drawn in the plane z = 0) or 3-D."""
     p = np.asarray(p, dtype=np.float64)
     proj = affine_projection(h, p)
     colours = position_colours(p)
     extent = float(np.ptp(p, axis=0).max()) or 1.0
     size = 0.025 * extent
-    lines = np.empty((2 * len(p), 2))
+    lines = np.empty((2 * len(p), p.shape[1]))
     lines[0::2], lines[1::2] = proj, p
     specs: list[dict] = [
         {"ns": "position", "type": "sphere_list", "points": p, "color": (0.75, 0.75, 0.75, 1.0), "scale": (size,) * 3},
@@ -65,6 +68,7 @@ def projection_markers(h: Any, p: Any, label: str = "") -> tuple[list[dict], np.
     ]
     if label:
         top = p.max(axis=0)
-        specs.append({"ns": "label", "type": "text", "text": label, "position": (p[:, 0].mean(), top[1] + 3 * size, 0),
+        z = float(top[2]) + 3 * size if p.shape[1] >= 3 else 0.0     # 3-D: above the positions
+        specs.append({"ns": "label", "type": "text", "text": label, "position": (p[:, 0].mean(), top[1] + 3 * size, z),
                       "scale": (0.0, 0.0, 2.5 * size), "color": (1.0, 1.0, 1.0, 1.0)})
     return specs, proj
