@@ -33,8 +33,9 @@ class FusedStep:
         self.model = model
         self.act = model.activation
         self.lib = cpu_kernels.load() if use_kernels else None
-        dev = model.enc.weights[0].device
-        if self.lib is not None and (dev.type != "cpu" or model.enc.weights[0].dtype != torch.float32):
+        # the C kernels read raw memory: contiguous float32 CPU parameters only
+        if self.lib is not None and not all(p.device.type == "cpu" and p.dtype == torch.float32
+                                            and p.is_contiguous() for p in model.parameters()):
             self.lib = None
         self.layers = [(m.weights[i], m.biases[i]) for m in (model.enc, model.pred) for i in range(len(m.weights))]
         self.n_enc = len(model.enc.weights)
@@ -69,7 +70,7 @@ class FusedStep:
         K, B = m_t.shape[0], m_t.shape[1]
         if self._shape != (K, B):
             self._alloc(K, B, m_t.device)
-        ne, nm, dh = self.n_enc, self.model.motor_dim, self.model.dim_h
+        ne, dh = self.n_enc, self.model.dim_h
         self.x_enc[:, :B].copy_(m_t)
         self.x_enc[:, B:].copy_(m_t1)
         x = self.x_enc
@@ -95,7 +96,7 @@ class FusedStep:
             gw, gb = self.gw[i], self.gb[i]
             g = self.g[i]
             if i == n - 1 or i == ne - 1:   # output layers: no activation
-                if self.lib is not None:
+                if self.lib is not None:  # act None: only the bias gradient (y is not read)
                     cpu_kernels.act_grad_bias_(self.lib, g, g, gb, None)
                 else:
                     torch.sum(g, 1, keepdim=True, out=gb)
