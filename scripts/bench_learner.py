@@ -4,11 +4,11 @@ Trainer at 10 members (fast path and the autograd path), the FLOP rate against a
 measured in the same run at the same thread count, and the share of training time the arm's
 evaluation (Q_p, Q_h over the 512-state probe grid, every 250 steps) costs.
 
-Figures are interleaved in rounds and each reported as the median over the rounds, so that
-a neighbour's load hits all of them alike; only ratios within one run mean anything.  The
-last line of output is one JSON object.
+Figures are interleaved in many short rounds and each reported as the median over the rounds
+(and, under ``best``, the fastest round), so that a neighbour's load hits all of them alike;
+only ratios within one run mean anything.  The last line of output is one JSON object.
 
-    python scripts/bench_learner.py [--quick] [--rounds 5] [--seconds 2] [--threads 1] [--device cpu]
+    python scripts/bench_learner.py [--quick] [--rounds 15] [--seconds 0.5] [--threads 1] [--device cpu]
 
 FLOPs are counted per model-step as multiply-adds x 2 of every linear layer: forward, the
 weight gradient, and the input gradient for all but each net's first layer (no input
@@ -124,15 +124,15 @@ def make_trainer(data, device, step_impl="auto", sensation_dim=4):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--seconds", type=float, default=2.0, help="time per figure per round")
+    ap.add_argument("--rounds", type=int, default=15)
+    ap.add_argument("--seconds", type=float, default=0.5, help="time per figure per round")
     ap.add_argument("--transitions", type=int, default=20_000)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1: one per process)")
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--quick", action="store_true", help="3 rounds of 0.5 s per figure")
+    ap.add_argument("--quick", action="store_true", help="8 rounds of 0.2 s per figure (~15 s in all)")
     a = ap.parse_args()
     if a.quick:
-        a.rounds, a.seconds, a.transitions = 3, 0.5, 5000
+        a.rounds, a.seconds, a.transitions = 8, 0.2, 5000
     torch.set_num_threads(a.threads)
     dev = select_device(a.device)
     sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
@@ -154,12 +154,14 @@ def main() -> None:
         figs["fast10"].append(100 * timed(lambda: fast10.train(data10, 10, progress=False), a.seconds, sync))
         figs["auto10"].append(100 * timed(lambda: auto10.train(data10, 10, progress=False), a.seconds, sync))
         figs["arm10"].append(100 * timed(lambda: arm10.train(arm_data, 10, progress=False), a.seconds, sync))
-        figs["sgemm"].append(timed(lambda: A @ B, a.seconds / 2, sync) * 2 * 2048 ** 3 / 1e9)
+        figs["sgemm"].append(timed(lambda: A @ B, a.seconds, sync) * 2 * 2048 ** 3 / 1e9)
         figs["eval"].append(1.0 / timed(lambda: arm10.evaluate(arm_grid, arm_pos), a.seconds / 2, sync))
-        print(f"round {r + 1}/{a.rounds}: plain {figs['plain'][-1]:.0f}, trainer10 {figs['fast10'][-1]:.0f} "
-              f"(autograd {figs['auto10'][-1]:.0f}), arm trainer10 {figs['arm10'][-1]:.0f} model-steps/s; "
-              f"sgemm {figs['sgemm'][-1]:.1f} GFLOP/s; arm eval {figs['eval'][-1] * 1e3:.1f} ms", flush=True)
+        if a.rounds <= 8 or (r + 1) % 5 == 0 or r + 1 == a.rounds:
+            print(f"round {r + 1}/{a.rounds}: plain {figs['plain'][-1]:.0f}, trainer10 {figs['fast10'][-1]:.0f} "
+                  f"(autograd {figs['auto10'][-1]:.0f}), arm trainer10 {figs['arm10'][-1]:.0f} model-steps/s; "
+                  f"sgemm {figs['sgemm'][-1]:.1f} GFLOP/s; arm eval {figs['eval'][-1] * 1e3:.1f} ms", flush=True)
     med = {k: statistics.median(v) for k, v in figs.items()}
+    best = {k: (min(v) if k == "eval" else max(v)) for k, v in figs.items()}
     # the metrics' previous full-matrix formulation, for the record (one call)
     from sm_learner.metrics import affine_projection, pairwise_distances
     h = arm10.encode(arm_grid)
@@ -190,6 +192,11 @@ def main() -> None:
         "eval_fraction_arm": round(med["eval"] / (arm_train_s + med["eval"]), 4),
         "eval_fraction_arm_full_matrix": round(eval_ref_s / (arm_train_s + eval_ref_s), 4),
         "eval_every": EVAL_EVERY, "arm_probe_states": int(arm_grid.shape[1]),
+        "best": {"plain_model_steps_s": round(best["plain"], 1), "trainer10_model_steps_s": round(best["fast10"], 1),
+                 "trainer10_autograd_model_steps_s": round(best["auto10"], 1),
+                 "sgemm_gflops": round(best["sgemm"], 1),
+                 "speedup_vs_plain": round(best["fast10"] / best["plain"], 2),
+                 "sgemm_fraction": round(best["fast10"] * flops / 1e9 / best["sgemm"], 3)},
         "step_path": fast10.step_path, "threads": torch.get_num_threads(), "device": str(dev),
         "rounds": a.rounds, "seconds_per_figure": a.seconds, "quick": bool(a.quick),
         "loadavg_start": [round(x, 2) for x in load0], "loadavg_end": [round(x, 2) for x in load1],

@@ -307,8 +307,8 @@ class Trainer:
         update = active & ~newly
         if update.any():
             grads = self._fused.grads
-            if newly.any():  # a member stopped on this step's loss: it gets no update
-                zero = torch.as_tensor(newly, device=self.device)
+            if not update.all():  # stopped now or before: exactly zero, as autograd leaves them
+                zero = torch.as_tensor(~update, device=self.device)
                 for g in grads:
                     g[zero] = 0
             self._adam(grads, update)
