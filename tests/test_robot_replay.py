@@ -187,3 +187,30 @@ def test_each_bag_given_is_its_own_session(session, tmp_path):
     assert len(two.m_t) > 0
     for m_t, m_t1 in zip(two.m_t, two.m_t1):     # every transition is one of the session's own pairs
         np.testing.assert_array_equal(pairs[m_t.tobytes()], m_t1)
+
+
+def test_robot_replay_streams_the_bag(session, tmp_path, monkeypatch):
+    """The robot replay held every raw message of a bag in memory (a 20 GB camera bag ran out):
+    now it streams through a short reorder window, so its peak does not grow with the bag."""
+    import tracemalloc
+    from sm_sim.nodes.robot_bag import pair_robot_bags
+    small = session[0]
+    monkeypatch.setattr(__import__(__name__), "PAIRS", 480)
+    msgs, _, _ = synthesise(seed=5)
+    big = write_rosbags(tmp_path / "big_bag", msgs, single_file=False)
+    size = lambda b: sum(f.stat().st_size for f in b.glob("*.mcap"))  # noqa: E731
+    cfg = robot_config_from_dict(CONFIG)
+    pair_robot_bags([small], cfg)     # warm: imports and message classes are not the bag's
+
+    def peak(bag):
+        tracemalloc.start()
+        try:
+            out = pair_robot_bags([bag], cfg)
+            return out, tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+    _, p_small = peak(small)
+    out, p_big = peak(big)
+    assert out.counters["commands"] == 2 * 480 and out.counters["attempted"] == 480
+    # 4x the bag: held in memory before (the peak grew by about twice the bag's growth), now ~flat
+    assert p_big - p_small < 0.25 * (size(big) - size(small)), (p_small, p_big, size(small), size(big))

@@ -4,11 +4,13 @@
 optional ground-truth positions) from a bag that any recorder wrote (rosbag2 MCAP: a folder with
 metadata.yaml and *.mcap, or one .mcap), feeds them to the same :class:`sm_sim.robot.Pairer` as the
 live bridge (a fresh one per bag given: each bag is its own session, so the end of one never
-pairs with the start of the next), in log-time order (log time = arrival time, which drives the timeouts; header stamps
+pairs with the start of the next), in log-time order (streamed through a 2 s reorder window, so
+memory does not grow with the bag) (log time = arrival time, which drives the timeouts; header stamps
 decide settling and pairing), and returns the transitions, the probe set and the accounting.
 """
 from __future__ import annotations
 
+import heapq
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +26,7 @@ from sm_sim.nodes import robot_io
 from sm_sim.robot import HeldOut, Pairer, RobotConfig
 
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+REORDER_NS = 2_000_000_000   # log-time window within which a bag's messages are put back in order
 POINT_TYPE = "geometry_msgs/msg/PointStamped"
 
 
@@ -114,12 +117,9 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
                                 f"{sorted(have) or 'no readable topic'})")
         if have[topic] and have[topic] != type_name:
             raise RobotBagError(f"{path}: {topic} is {have[topic]}, the robot config needs {type_name}")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", BagDamagedWarning)
-        raw = list(reader.messages(topics=list(want), decode=False))
-    raw.sort(key=lambda m: m.log_time_ns)   # arrival order; stable, so equal times keep file order
     counts = {t: 0 for t in want}
-    for m in raw:
+
+    def feed(m) -> None:
         index = counts[m.topic]
         counts[m.topic] += 1
         try:
@@ -128,6 +128,22 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
             skipped.append({"bag": str(path), "topic": m.topic, "index": index, "log_time_ns": m.log_time_ns,
                             "field": exc.field, "reason": str(exc)})
         take(pairer)
+
+    # streamed: a writer stores messages nearly in log-time order, so a reorder window of
+    # REORDER_NS of log time puts them in arrival order without holding the bag in memory
+    heap: list = []
+    seq = 0
+    newest = None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagDamagedWarning)
+        for m in reader.messages(topics=list(want), decode=False):
+            newest = m.log_time_ns if newest is None else max(newest, m.log_time_ns)
+            heapq.heappush(heap, (m.log_time_ns, seq, m))   # seq: equal times keep file order
+            seq += 1
+            while heap and heap[0][0] < newest - REORDER_NS:
+                feed(heapq.heappop(heap)[2])
+    while heap:
+        feed(heapq.heappop(heap)[2])
     reports.append({"path": str(path), "messages": counts, "damaged": reader.damaged, "error": reader.error})
 
 
