@@ -10,7 +10,7 @@ A controlled experiment on the 125-state probe grid of the discrete world (m1, m
    world does ({0..4}), coded like m1 and m2 ({0, 1, 4, 9, 16}: the transitions' and probes' m3
    column squared; the world is unchanged because m3 has no effect), and without m3 (constant 0);
 3. drift: Q_p over the training steps (the Trainer's evaluations, step 0 = initialisation), for
-   the run length of the default schedule and a longer one.
+   the run length of the default schedule and a longer one (SELU and ReLU: the paper's Q_h overshoot).
 
 Why these: under MTM the environment moves before every command, so the sensation carries almost
 nothing about the motor command and the encoder is not pushed towards p; what it ends with is
@@ -131,9 +131,9 @@ def untrained(data: dict[str, list], seeds: list[int], grids: dict[str, np.ndarr
 
 
 def trained(data: list[TransitionData], seeds: list[int], grid: np.ndarray, pos: np.ndarray, steps: int,
-            eval_every: int) -> dict:
-    """Train MTM (SELU) and keep the evaluation history: step 0 is the initialisation."""
-    tr = make_trainer(data, seeds, steps, "selu", eval_every)
+            eval_every: int, activation: str = "selu") -> dict:
+    """Train MTM and keep the evaluation history: step 0 is the initialisation."""
+    tr = make_trainer(data, seeds, steps, activation, eval_every)
     grids = np.stack([grid] * len(seeds))
     positions = np.stack([pos] * len(seeds))
     hist: dict[str, list] = {"step": [], "Q_p": [], "Q_h": [], "loss": []}
@@ -174,10 +174,11 @@ def run(seed: int, trials: int, transitions: int, steps: int, long_steps: int, e
     for c in CODINGS:
         res["trained"][f"MTM {CODING_WORDS[c]}, {steps} steps"] = trained(data[c], seeds, grids[c], pos, steps,
                                                                            eval_every)
-    if long_steps:
+    if long_steps:   # the drift over a longer run, SELU against ReLU (the paper's Q_h overshoot)
         c = "m3_linear"
-        res["trained"][f"MTM {CODING_WORDS[c]}, {long_steps} steps"] = trained(data[c], seeds, grids[c], pos,
-                                                                                long_steps, eval_every)
+        for act in ("selu", "relu"):
+            res["trained"][f"MTM {act.upper()} {CODING_WORDS[c]}, {long_steps} steps"] = trained(
+                data[c], seeds, grids[c], pos, long_steps, max(eval_every, long_steps // 60), act)
     res["load_average_end"] = list(os.getloadavg())
     return res
 
@@ -198,12 +199,13 @@ def summary_lines(res: dict) -> list[str]:
 
 
 def figure(res: dict, path: Path) -> None:
-    """Left: final Q_p per encoding (dots = trials); right: Q_p over training (mean ± std)."""
+    """Left: final Q_p per encoding (dots = trials); middle and right: Q_p and Q_h over training
+    (mean ± std; step 0 = initialisation)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.2), gridspec_kw={"width_ratios": [1.25, 1]})
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(13, 4.2), gridspec_kw={"width_ratios": [1.3, 1, 1]})
     items = list(res["baselines"].items()) + list(res["trained"].items())
     for i, (k, v) in enumerate(items):
         colour = "tab:blue" if k in res["trained"] else "tab:gray"
@@ -215,17 +217,18 @@ def figure(res: dict, path: Path) -> None:
     a.set_yticklabels([k for k, _ in items], fontsize=6.5)
     a.invert_yaxis()
     a.set_xlabel("Q_p on the 125-state probe grid")
-    a.legend(fontsize=7, loc="lower right")
-    for k, v in res["trained"].items():
-        st = np.array(v["history"]["step"])
-        qp = np.array(v["history"]["Q_p"])
-        m, s = qp.mean(1), qp.std(1)
-        b.plot(st, m, label=k.replace("MTM ", ""), lw=1.2)
-        b.fill_between(st, m - s, m + s, alpha=0.15)
+    a.legend(fontsize=7, loc="upper right")
+    for ax, key in ((b, "Q_p"), (c, "Q_h")):
+        for k, v in res["trained"].items():
+            st = np.array(v["history"]["step"])
+            qv = np.array(v["history"][key])
+            m, sd = qv.mean(1), qv.std(1)
+            ax.plot(st, m, label=k.replace("MTM ", ""), lw=1.2)
+            ax.fill_between(st, m - sd, m + sd, alpha=0.15)
+        ax.set_xlabel("training step (step 0 = initialisation)")
+        ax.set_ylabel(f"{key} (mean ± std over trials)")
     b.axhline(PAPER_MTM_Q_P, color="tab:red", ls="--", lw=1)
-    b.set_xlabel("training step (step 0 = initialisation)")
-    b.set_ylabel("Q_p (mean ± std over trials)")
-    b.legend(fontsize=6.5)
+    b.legend(fontsize=6)
     fig.suptitle(f"Discrete world, MTM: what sets the Q_p level ({res['config']['trials']} trials)", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -240,8 +243,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=None, help="default 5 (quick: 2)")
     ap.add_argument("--transitions", type=int, default=None, help="default 100,000 (quick: 2,000)")
     ap.add_argument("--steps", type=int, default=None, help="default 3,000, the default schedule's (quick: 60)")
-    ap.add_argument("--long-steps", type=int, default=None, help="a longer run, today's coding (default 12,000; "
-                                                                   "quick: 0, none)")
+    ap.add_argument("--long-steps", type=int, default=None, help="longer runs, today's coding, SELU and ReLU "
+                    "(default 12,000; quick: 0, none)")
     ap.add_argument("--eval-every", type=int, default=None, help="default 250 (quick: 20)")
     ap.add_argument("--out", default="runs/mtm_level")
     ap.add_argument("--figure", default=None, help="PNG path (default <out>/mtm_level.png)")
