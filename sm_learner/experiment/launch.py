@@ -39,6 +39,9 @@ NODE_NAMES = {n.key: n.ros_name for n in graph.NODES}
 ROBOT_NODES = list(graph.ROBOT_NODES)
 DEFAULT_CONFIG = Path(__file__).with_name("launch_default.yaml")
 REPO_BAGS = Path.cwd() / "bags"
+# simulated arms behind the ros2_control interface (--robot with --nodes ...,fake_arm or mujoco_arm,...):
+# seeded from the run seed, their scene translations recorded as ground truth
+SIM_ARMS = ("fake_arm", "mujoco_arm")
 
 
 # ---------------------------------------------------------------------- configuration
@@ -269,9 +272,9 @@ def node_parameters(config: dict[str, Any], run_dir: Path) -> dict[str, dict[str
     if config.get("robot_topics"):  # a robot session's bag also holds the arm's own streams (sm-replay --robot)
         from sm_msgs_py import topics
         params["recorder"].setdefault("topics", [t.name for t in topics.ALL_TOPICS] + config["robot_topics"]
-                                      + ([topics.ROBOT_SCENE] if "fake_arm" in config["nodes"] else []))
-    if "fake_arm" in params:
-        params["fake_arm"].setdefault("seed", seed)
+                                      + ([topics.ROBOT_SCENE] if set(SIM_ARMS) & set(config["nodes"]) else []))
+    for arm in SIM_ARMS:  # the stand-in arms' rooms and scenes follow the run seed
+        params[arm].setdefault("seed", seed)
     return params
 
 
