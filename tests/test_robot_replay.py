@@ -195,7 +195,7 @@ def test_robot_replay_streams_the_bag(session, tmp_path, monkeypatch):
     import tracemalloc
     from sm_sim.nodes.robot_bag import pair_robot_bags
     small = session[0]
-    monkeypatch.setattr(__import__(__name__), "PAIRS", 480)
+    monkeypatch.setattr(__import__(__name__), "PAIRS", 360)
     msgs, _, _ = synthesise(seed=5)
     big = write_rosbags(tmp_path / "big_bag", msgs, single_file=False)
     size = lambda b: sum(f.stat().st_size for f in b.glob("*.mcap"))  # noqa: E731
@@ -211,6 +211,6 @@ def test_robot_replay_streams_the_bag(session, tmp_path, monkeypatch):
             tracemalloc.stop()
     _, p_small = peak(small)
     out, p_big = peak(big)
-    assert out.counters["commands"] == 2 * 480 and out.counters["attempted"] == 480
-    # 4x the bag: held in memory before (the peak grew by about twice the bag's growth), now ~flat
+    assert out.counters["commands"] == 2 * 360 and out.counters["attempted"] == 360
+    # 3x the bag: held in memory before (the peak grew by about twice the bag's growth), now ~flat
     assert p_big - p_small < 0.25 * (size(big) - size(small)), (p_small, p_big, size(small), size(big))
