@@ -17,6 +17,9 @@ messages stay as recorded (the robot bridge pairs on those).
 * it waits (``--wait`` seconds, default 10) until every played topic has a subscriber, and says
   which have none when it starts without them.
 * ``--loop`` plays again until Ctrl-C (stamps then go back in time: the bridge counts that).
+* ``--clock`` also publishes ``/clock`` (``rosgraph_msgs/Clock``) from the bag's log times, at
+  least every 10 ms of log time and before each message: nodes run with ``use_sim_time:=true``
+  then time out on the bag's clock, whatever ``--rate``.
 * a topic of a command type (``JointTrajectory``, ``Float64MultiArray``: what a ros2_control
   controller moves an arm on) is refused unless ``--allow-commands``: replaying a robot session
   would otherwise drive the real arm.
@@ -93,7 +96,7 @@ def read_bag(files: Sequence[Path], wanted: Optional[set]) -> tuple[dict, list]:
 
 
 def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, loop: bool = False,
-         wait: float = 10.0, quiet: bool = False, allow_commands: bool = False) -> dict[str, int]:
+         wait: float = 10.0, quiet: bool = False, allow_commands: bool = False, clock: bool = False) -> dict[str, int]:
     """Publish the bag's messages; returns the count published per topic."""
     if rate < 0:
         raise ValueError(f"rate={rate}: must be 0 (as fast as subscribers take it) or positive")
@@ -132,9 +135,17 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
                              durability=(DurabilityPolicy.TRANSIENT_LOCAL if q["transient_local"]
                                          else DurabilityPolicy.VOLATILE))
             pubs[topic] = (node.create_publisher(message_class(type_name), topic, qos), q["reliable"])
+        clock_pub = None
+        if clock:
+            from rosgraph_msgs.msg import Clock
+            clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(
+                history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE))
+            clock_msg = Clock()
+        last_clock = None
         deadline = time.monotonic() + wait
         while time.monotonic() < deadline and not stop["now"]:
-            if all(p.get_subscription_count() > 0 for p, _ in pubs.values()):
+            if all(p.get_subscription_count() > 0 for p, _ in pubs.values()) and (
+                    clock_pub is None or clock_pub.get_subscription_count() > 0):
                 break
             rclpy.spin_once(node, timeout_sec=0.05)
         unmatched = sorted(t for t, (p, _) in pubs.items() if p.get_subscription_count() == 0)
@@ -159,6 +170,11 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
                     delay = t0_wall + (log_ns - t0_log) * 1e-9 / rate - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)
+                if clock_pub is not None and (last_clock is None or log_ns >= last_clock + 10_000_000
+                                              or log_ns < last_clock):
+                    clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(log_ns, 1_000_000_000)
+                    clock_pub.publish(clock_msg)
+                    last_clock = log_ns
                 pub, reliable = pubs[topic]
                 pub.publish(data)
                 counts[topic] += 1
@@ -192,11 +208,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--loop", action="store_true", help="play again until Ctrl-C")
     ap.add_argument("--wait", type=float, default=10.0, help="seconds to wait for subscribers before playing")
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--clock", action="store_true", help="also publish /clock from the bag's log times "
+                    "(for nodes with use_sim_time:=true)")
     ap.add_argument("--allow-commands", action="store_true",
                     help="also play command topics (JointTrajectory, Float64MultiArray): only when no arm listens")
     args = ap.parse_args(argv)
     try:
-        play(args.bag, args.topics, args.rate, args.loop, args.wait, args.quiet, args.allow_commands)
+        play(args.bag, args.topics, args.rate, args.loop, args.wait, args.quiet, args.allow_commands, args.clock)
     except (FileNotFoundError, ValueError) as exc:
         print(f"sm-play: error: {exc}", file=sys.stderr)
         return 2

@@ -214,3 +214,34 @@ def test_robot_replay_streams_the_bag(session, tmp_path, monkeypatch):
     assert out.counters["commands"] == 2 * 360 and out.counters["attempted"] == 360
     # 3x the bag: held in memory before (the peak grew by about twice the bag's growth), now ~flat
     assert p_big - p_small < 0.25 * (size(big) - size(small)), (p_small, p_big, size(small), size(big))
+
+
+@pytest.mark.integration
+def test_sm_play_clock_publishes_the_bags_log_times(session, tmp_path):
+    """Replayed sessions timed out on wall time: with --clock, /clock follows the bag."""
+    import time
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+    from proc_util import reap, start
+    folder = session[0]
+    rclpy.init()
+    node = rclpy.create_node("test_clock")
+    seen: list[int] = []
+    node.create_subscription(Clock, "/clock", lambda m: seen.append(m.clock.sec * 10**9 + m.clock.nanosec), 100)
+    from geometry_msgs.msg import PointStamped
+    node.create_subscription(PointStamped, "/tip_position", lambda m: None, 100)
+    proc = start(["-m", "sm_msgs_py.play", str(folder), "--topics", "/tip_position", "--clock", "--rate", "20",
+                  "--wait", "30"], tmp_path / "play.log")
+    try:
+        deadline = time.monotonic() + 60
+        while proc.poll() is None and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        for _ in range(20):
+            rclpy.spin_once(node, timeout_sec=0.02)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        reap([proc])
+    assert proc.returncode == 0, (tmp_path / "play.log").read_text()
+    assert len(seen) > 100 and seen == sorted(seen)
+    assert 10**9 <= seen[0] and seen[-1] <= 10**9 + 2 * PAIRS * 150_000_000 + 10**9   # the bag's log times
