@@ -216,6 +216,8 @@ class SmNode(Node):
     """A project node: typed, ranged parameters with descriptions, rejection counter, diagnostics."""
 
     executor_threads = 1  # > 1: spin a MultiThreadedExecutor (explicit callback groups needed)
+    help_only: list | None = None  # --help: param() records (spec, description) here and declares nothing
+    help_builds = True  # False: a node whose construction has effects (opens files): --help prints its purpose only
     drain_s = 0.0  # after a stop signal, keep spinning this long (the recorder takes what already arrived)
 
     def __init__(self, name: str, diagnostics_period: float = 1.0) -> None:
@@ -246,6 +248,9 @@ class SmNode(Node):
         node, parameter and value) for a wrong type or an impossible value.
         """
         spec = ParamSpec(name, default, low, high, tuple(choices) if choices is not None else None)
+        if SmNode.help_only is not None:
+            SmNode.help_only.append((spec, description))
+            return default
         descriptor = ParameterDescriptor(description=description, read_only=on_change is None)
         if isinstance(default, float) and (low is not None or high is not None):
             descriptor.floating_point_range = [FloatingPointRange(
@@ -430,6 +435,39 @@ def make_executor(node: SmNode):
     return SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(num_threads=threads)
 
 
+def print_help(node_factory: Callable[[], SmNode], prog: str = "") -> int:
+    """``--help``/``-h``: the node's purpose (its module's docstring) and its parameters (name, type,
+    default, range, description) from the same ``param()`` declarations the node makes. The node is
+    built with discovery off and ``param()`` declaring nothing, never spun, and destroyed."""
+    import importlib
+    mod = importlib.import_module(getattr(node_factory, "__module__", "__main__"))
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"   # nothing of it reaches another process
+    os.environ.pop("ROS_STATIC_PEERS", None)
+    SmNode.help_only = specs = []
+    note = ""
+    if not getattr(node_factory, "help_builds", True):
+        note = "(its parameters are listed in README, 'Nodes and parameters': building it opens its output)"
+    else:
+        rclpy.init(args=["help"], signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            node = node_factory()
+            node.destroy_node()
+        except Exception as exc:  # noqa: BLE001 - a node that needs more settings to start
+            note = f"(it needs more settings to start: {exc})"
+        finally:
+            rclpy.try_shutdown()
+    SmNode.help_only = None
+    name = os.path.basename(prog) if prog else getattr(node_factory, "__name__", "node")
+    print(f"usage: {name} [-h] [--ros-args -p NAME:=VALUE ...]\n\n{(mod.__doc__ or '').strip()}\n\nparameters:")
+    for spec, description in specs:
+        bounds = spec.bounds_text()
+        print(f"  {spec.name} ({_type_name(spec.default)}, default {spec.default!r}"
+              f"{', ' + bounds if bounds else ''}): {description}")
+    if note:
+        print(note)
+    return 0
+
+
 def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, threads: int | None = None) -> int:
     """Init rclpy, spin the node until SIGINT/SIGTERM or ``node.finish()``, shut down cleanly.
 
@@ -440,6 +478,10 @@ def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, t
     published and acknowledged, and the code is 0. ``threads`` is ignored (the node's class says
     what executor it needs).
     """
+    argv = list(sys.argv if args is None else args)
+    user = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    if "-h" in user or "--help" in user:
+        return print_help(node_factory, argv[0])
     ros_env.bind_to_parent()  # before rclpy.init: no DDS thread exists yet
     rclpy.init(args=list(sys.argv if args is None else args), signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()

@@ -178,3 +178,20 @@ def test_evaluator_without_ground_truth_says_q_is_unavailable(bridge):
     m = arm.metrics[-1]
     assert m["step"] % 250 == 0 and m["loss"] == 0.5 and m["Q_available"] == 0 and math.isnan(m["Q_p"])
     assert wait_for(lambda: "Q_p and Q_h unavailable" in (tmp / "evaluator.log").read_text(), 20)
+
+
+@pytest.mark.parametrize("module, flag, expect", [
+    ("sm_sim.nodes.robot", "--help", ["sm-robot: the robot bridge", "fail_after (integer, default 50, range [0, inf])",
+                                      "config (string, default '')"]),
+    ("sm_sim.nodes.fake_arm", "-h", ["sm-fake-arm: a stand-in robot arm", "clock_offset (double, default 0.0",
+                                     "position_only (bool, default False)"]),
+])
+def test_help_prints_purpose_and_parameters_and_starts_nothing(module, flag, expect, tmp_path):
+    """`sm-robot --help` failed (no config) and `sm-fake-arm --help` started the node."""
+    import subprocess
+    import sys
+    from proc_util import REPO
+    out = subprocess.run([sys.executable, "-m", module, flag], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    for text in expect:
+        assert text in out.stdout, out.stdout[-3000:]

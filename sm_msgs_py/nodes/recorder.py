@@ -88,6 +88,7 @@ def published_pending(node: Node, pending: set[str]) -> list[tuple[str, str, lis
 
 class Recorder(SmNode):
     drain_s = 0.3  # after a stop, take what already arrived before the bag is closed
+    help_builds = False  # --help must not open a bag
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME, diagnostics_period=DIAGNOSTICS_PERIOD_S)
