@@ -282,6 +282,22 @@ def test_bench_quick_runs():
     assert "naive sens/s" in r.stdout and "load average" in r.stdout and "MISMATCH" not in r.stderr
 
 
+def test_h_against_p_figure_quick(tmp_path):
+    """scripts/plot_mujoco_arm_hp.py --quick: one MMT trial, a PNG of h and p in 3-D, Q_p printed."""
+    import subprocess
+    from pathlib import Path
+    pytest.importorskip("torch")
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "hp.png"
+    r = subprocess.run([sys.executable, str(root / "scripts" / "plot_mujoco_arm_hp.py"), "--quick", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300, cwd=root)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and "Q_p 0." in r.stdout, r.stdout
+    bad = subprocess.run([sys.executable, str(root / "scripts" / "plot_mujoco_arm_hp.py"), "--steps", "-1"],
+                         capture_output=True, text=True, timeout=120, cwd=root)
+    assert bad.returncode == 2 and "--steps=-1" in bad.stderr, bad.stderr
+
+
 # -- the model as a robot with dynamics (sm_sim.worlds.mujoco_robot, no ROS) ----------------------
 def test_trajectory_reference_interpolates_like_the_controllers():
     from sm_sim.worlds.mujoco_robot import TrajectoryReference
