@@ -102,7 +102,8 @@ def runs(tmp_path_factory):
          "-p", f"recorder.topics={RECORDED}"], base / "robot")}
     for regime in ("MMT", "MTM"):
         procs[regime] = _popen(["--world", "mujoco_arm", "--exploration", regime, "--transitions", str(SIM_TRANSITIONS),
-                                "--steps", str(SIM_STEPS), "-p", "learner.eval_every=250", "-p", "learner.warmup=1000"],
+                                "--steps", str(SIM_STEPS), "-p", "learner.eval_every=250",
+                                "-p", f"learner.warmup={SIM_TRANSITIONS}"],   # trains on all of them: no race
                                base / regime)
     try:
         for name, p in procs.items():
