@@ -217,5 +217,5 @@ def test_robot_counts_add_up(runs):
     assert r["commands"] == r["samples_ok"] + sum(r["failed_samples_by_reason"].values())
     assert r["commands"] in (2 * attempted, 2 * attempted + 1)
     counters = s["node_counters"]["sm_mujoco_arm"]
-    # every command the bridge counted reached the arm (which also counts the explorer's hold)
-    assert r["commands"] <= counters["commands"] <= r["commands"] + 1, counters
+    # every command the bridge counted reached the arm, and the explorer's hold did not move the room
+    assert counters["commands"] == r["commands"] and counters["holds"] == 1, counters

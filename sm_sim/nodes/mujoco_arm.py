@@ -104,7 +104,8 @@ class MujocoArmNode(SmNode):
         self.declare_parameter("joints", list(self.names))
         self.declare_parameter("command_interfaces", ["position"])
         self.declare_parameter("interface_name", "position")
-        self.commands = 0
+        self.commands = 0                       # sampling commands (the scene schedule counts these)
+        self.holds = 0                          # the explorer's stop commands (sm_hold)
         self.late_s = 0.0                       # simulated time the node fell behind and gave up on
         self.t0_ns = self.now_ns()
         self.pub_js = self.create_publisher(JointState, topics.ROBOT_JOINT_STATES, topics.COMMAND_QOS)
@@ -160,7 +161,10 @@ class MujocoArmNode(SmNode):
             self._check_limits(pt[1], f"points[{k}].positions")
         stamp = self.now_ns()
         self.step_physics(stamp)
-        self._before_command(stamp)
+        if robot_io.is_hold(msg):       # the explorer's stop: no sample follows, so the scene stays
+            self.holds += 1
+        else:
+            self._before_command(stamp)
         try:
             self.robot.command(self.robot.time, points)
         except SimConfigError as exc:
@@ -198,7 +202,7 @@ class MujocoArmNode(SmNode):
 
     def counters(self) -> dict[str, float]:
         wall = max((self.now_ns() - self.t0_ns) * 1e-9, 1e-9)
-        return {"commands": self.commands, "sim_time": self.robot.time, "late_s": self.late_s,
+        return {"commands": self.commands, "holds": self.holds, "sim_time": self.robot.time, "late_s": self.late_s,
                 "real_time_factor": self.robot.time / wall}
 
 
