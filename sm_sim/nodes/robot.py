@@ -2,7 +2,8 @@
 
 A thin shell around :class:`sm_sim.robot.Pairer`. It reads the robot config (``config`` parameter,
 a YAML file; README "Connect your arm"), subscribes to the arm's command topic reliably (a lost
-command would leave the explorer waiting), and best effort (which matches reliable and best-effort
+command would leave the explorer waiting; not at all with ``segmentation: stillness``, where each
+rest of the arm is a sample: a teleoperated or MoveIt-driven arm), and best effort (which matches reliable and best-effort
 publishers) to its joint states, its sensation and, optionally, a ground-truth ``PointStamped``;
 and publishes:
 
@@ -75,8 +76,9 @@ class RobotBridgeNode(SmNode):
             self.pub_probe_m.publish(codecs.encode_matrix(cfg.probe_grid(), "probe", "motor"))
 
         raw = topics.RAW_SUBSCRIPTION_QOS
-        self.create_subscription(robot_io.command_class(cfg.command_type), cfg.command_topic,
-                                 self.guarded(cfg.command_topic, self.on_command), topics.COMMAND_QOS)
+        if cfg.segmentation == "command":   # stillness: the arm's rests make the samples, commands are not read
+            self.create_subscription(robot_io.command_class(cfg.command_type), cfg.command_topic,
+                                     self.guarded(cfg.command_topic, self.on_command), topics.COMMAND_QOS)
         self.create_subscription(JointState, cfg.joint_state_topic,
                                  self.guarded(cfg.joint_state_topic, self.on_joint_state), raw)
         self.create_subscription(robot_io.sensation_class(cfg.sensation_type), cfg.sensation_topic,
@@ -89,7 +91,9 @@ class RobotBridgeNode(SmNode):
         self.create_timer(0.1, lambda: self._publish_status(force=True))
         self.get_logger().info(
             f"robot {cfg.name!r}: joints {list(cfg.joint_names)} in [{cfg.low.tolist()}, {cfg.high.tolist()}], "
-            f"commands on {cfg.command_topic} ({cfg.command_type}), joint states {cfg.joint_state_topic}, "
+            + (f"commands on {cfg.command_topic} ({cfg.command_type})" if cfg.segmentation == "command" else
+               "segmentation: stillness (each rest of the arm is a sample, no command is read)")
+            + f", joint states {cfg.joint_state_topic}, "
             f"sensation {cfg.sensation_topic} ({cfg.sensation_type}[{cfg.sensation_size}]), ground truth "
             f"{cfg.ground_truth.topic if cfg.ground_truth else 'none (Q unavailable)'}")
 
@@ -152,7 +156,7 @@ class RobotBridgeNode(SmNode):
     def _after(self) -> None:
         for s in self.pairer.finished:
             if not s.ok:
-                self._warn("sample " + s.failure, f"command {s.index} failed ({s.failure}, "
+                self._warn("sample " + s.failure, f"{'rest' if self.pairer.stillness else 'command'} {s.index} failed ({s.failure}, "
                            f"{self.pairer.failures[s.failure]} so far){': ' + s.detail if s.detail else ''}")
         self.pairer.finished.clear()
         for w in self.pairer.warnings:

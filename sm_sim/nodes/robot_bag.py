@@ -3,7 +3,8 @@
 ``sm-replay --robot FILE BAG`` reads the arm's own streams (command topic, joint states, sensation,
 optional ground-truth positions) from a bag that any recorder wrote (rosbag2 MCAP: a folder with
 metadata.yaml and *.mcap, or one .mcap), feeds them to the same :class:`sm_sim.robot.Pairer` as the
-live bridge (a fresh one per bag given: each bag is its own session, so the end of one never
+live bridge (with ``segmentation: stillness`` the command topic is neither needed nor read: a
+teleoperation bag with only joint states and a sensor pairs its rests) (a fresh one per bag given: each bag is its own session, so the end of one never
 pairs with the start of the next), in log-time order (streamed through a 2 s reorder window, so
 memory does not grow with the bag) (log time = arrival time, which drives the timeouts; header stamps
 decide settling and pairing), and returns the transitions, the probe set and the accounting.
@@ -49,9 +50,9 @@ class RobotBagContents:
 
 
 def _types(cfg: RobotConfig) -> dict[str, str]:
-    want = {cfg.command_topic: robot_io.COMMAND_TYPE_NAMES[cfg.command_type],
-            cfg.joint_state_topic: JOINT_STATE_TYPE,
-            cfg.sensation_topic: f"sensor_msgs/msg/{cfg.sensation_type}"}
+    want = {cfg.joint_state_topic: JOINT_STATE_TYPE, cfg.sensation_topic: f"sensor_msgs/msg/{cfg.sensation_type}"}
+    if cfg.segmentation == "command":   # stillness: the rests make the samples, a command topic is not read
+        want[cfg.command_topic] = robot_io.COMMAND_TYPE_NAMES[cfg.command_type]
     if cfg.ground_truth:
         want[cfg.ground_truth.topic] = POINT_TYPE
     return want

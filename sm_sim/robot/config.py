@@ -20,6 +20,9 @@ COMMAND_TYPES = {"trajectory": "trajectory_msgs/msg/JointTrajectory",
 SENSATION_TYPES = {"LaserScan": "distance", "Image": "rgb"}
 IMAGE_ENCODINGS = ("rgb8", "bgr8", "mono8", "32FC3")
 MOTOR_STATES = ("command", "measured")
+# what makes a sample: each command the bridge sees, or each rest of the arm (no command needed:
+# a teleoperation bag, a MoveIt-driven session)
+SEGMENTATIONS = ("command", "stillness")
 STAMP_SOURCES = ("header", "arrival")
 # what an invalid LaserScan ray becomes: reject (the reading is invalid, its sample fails), zero,
 # no_return (the no_return value, else the scan's range_max), min (the scan's range_min), keep (as is)
@@ -68,6 +71,7 @@ class RobotConfig:
     sensation_timeout: float         # s from settled to a sensation stamped after it
     silent_warning: float            # s without any sensation before a warning
     motor_state: str = "command"     # the m of a transition: the command or the measured mean
+    segmentation: str = "command"    # a sample per command, or per rest (stillness: no command read)
     max_velocity: Optional[np.ndarray] = None      # rad/s per joint: no move is faster
     max_acceleration: Optional[np.ndarray] = None  # rad/s^2 per joint (None: velocity only)
     max_step: Optional[np.ndarray] = None          # rad per joint: the largest move (None: the whole box)
@@ -216,7 +220,7 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
     if not isinstance(d, Mapping):
         raise RobotConfigError("robot config", type(d).__name__, "expected a YAML mapping")
     _known(d, "", {"name", "joints", "command", "joint_states", "sensation", "settle", "ground_truth", "probe",
-                   "transitions_per_message", "transitions_max_bytes", "motor_state", "clock"})
+                   "transitions_per_message", "transitions_max_bytes", "motor_state", "segmentation", "clock"})
     _known(d.get("joints"), "joints", {"names", "low", "high", "max_velocity", "max_acceleration", "continuous"})
     _known(d.get("command"), "command", {"topic", "type", "time_from_start", "max_step"})
     _known(d.get("joint_states"), "joint_states", {"topic", "stamp_source", "stamp_bound"})
@@ -237,10 +241,18 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
     for i in range(n):
         if not low[i] < high[i]:
             raise RobotConfigError(f"joints.high[{i}]", float(high[i]), f"must exceed joints.low[{i}]={low[i]}")
-    if "max_velocity" not in joints:
+    segmentation = _choice("segmentation", d.get("segmentation", "command"), SEGMENTATIONS)
+    still = segmentation == "stillness"
+    motor_state = _choice("motor_state", d.get("motor_state", "measured" if still else "command"), MOTOR_STATES)
+    if still and motor_state != "measured":
+        raise RobotConfigError("motor_state", motor_state, "must be measured with segmentation: stillness (no "
+                               "command is read: the motor state is the measured rest pose)")
+    if "max_velocity" not in joints and not still:
         raise RobotConfigError("joints.max_velocity", None, "is required: the fastest each joint may move (rad/s, "
                                "one number or one per joint); start at 10-20 % of the arm's datasheet limits")
-    max_velocity = _positive_vector("joints.max_velocity", joints["max_velocity"], n)
+    max_velocity = None
+    if joints.get("max_velocity") is not None:
+        max_velocity = _positive_vector("joints.max_velocity", joints["max_velocity"], n)
     max_acceleration = None
     if joints.get("max_acceleration") is not None:
         max_acceleration = _positive_vector("joints.max_acceleration", joints["max_acceleration"], n)
@@ -251,10 +263,12 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
         if c not in names:
             raise RobotConfigError("joints.continuous", c, f"is not in joints.names {names}")
     continuous = tuple(nm in cont for nm in names)
-    cmd = _get(d, "command", "")
+    # with segmentation: stillness nothing is commanded and no command is read: the section is optional
+    cmd = _get(d, "command", "", {"topic": ""} if still else ...)
     command_type = _choice("command.type", _get(cmd, "type", "command", "trajectory"), tuple(COMMAND_TYPES))
     time_from_start = _number("command.time_from_start", _get(cmd, "time_from_start", "command", 1.0), nonneg=True)
-    command_topic = _topic("command.topic", _get(cmd, "topic", "command"))
+    command_topic = (_topic("command.topic", _get(cmd, "topic", "command")) if not still or cmd.get("topic")
+                     else "")
     max_step = None
     if cmd.get("max_step") is not None:
         max_step = _positive_vector("command.max_step", cmd["max_step"], n)
@@ -319,7 +333,7 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
         sensation_timeout=_number("settle.sensation_timeout", _get(st, "sensation_timeout", "settle", 1.0),
                                   positive=True),
         silent_warning=_number("settle.silent_warning", _get(st, "silent_warning", "settle", 2.0), positive=True),
-        motor_state=_choice("motor_state", d.get("motor_state", "command"), MOTOR_STATES),
+        motor_state=motor_state, segmentation=segmentation,
         probe_per_joint=_int("probe.per_joint", _get(probe, "per_joint", "probe", 8)),
         transitions_per_message=_int("transitions_per_message", d.get("transitions_per_message", 100)),
         ground_truth=ground_truth, source=source, raw=dict(d),
@@ -330,7 +344,7 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
         latency_drift=_number("clock.latency_drift", clock.get("latency_drift", 0.1), positive=True),
         transitions_max_bytes=_int("transitions_max_bytes", d.get("transitions_max_bytes", 8 << 20), 1024))
     longest, j = cfg.longest_move()
-    if cfg.settle_timeout < longest + cfg.settle_time:
+    if not still and cfg.settle_timeout < longest + cfg.settle_time:
         raise RobotConfigError(
             "settle.timeout", cfg.settle_timeout,
             f"is shorter than the longest move ({longest:.3g} s for {names[j]} at joints.max_velocity / "

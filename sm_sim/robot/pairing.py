@@ -18,6 +18,16 @@ Semantics, the same as the simulator's (:mod:`sm_sim.exploration`):
   settling fails, and the reason is counted;
 * commands 2k and 2k+1 form transition k; a pair with a failed half is discarded and counted
   by the reason of its (first) failed half, never replaced or guessed;
+* ``segmentation: stillness`` (command-free: a teleoperation session, an arm driven by MoveIt, a
+  bag without the command topic): no command is read; every *rest* of the arm is one sample. A rest
+  begins when the joints have stayed within ``position_tolerance`` of one pose (the shortest angle
+  for a ``continuous`` joint) and still (the same velocity test) over a hold window of
+  ``settle_time``; its motor state is the mean of the positions over that window (``motor_state``
+  must be ``measured``), its sensation the first one stamped at or after the rest began and at or
+  before a joint state still in the rest (one stamped later waits for the next joint state; once
+  one is outside the tolerance of the rest pose, the arm has left). A rest whose sensation is stamped after the
+  arm moved on fails as ``moved``. Rests 2k and 2k+1 form transition k, as commands do;
+  ``settle.timeout`` does not apply (an arm may move for as long as it likes);
 * joint states may be split over several messages: the joints are merged when their stamps lie
   within ``joint_stamp_bound``; a message whose joints are never completed is ``joint_missing``;
 * joint states and sensations that cannot be used (a configured joint missing, NaN, wrong size,
@@ -49,7 +59,7 @@ from .config import RAY_DEFAULTS, RobotConfig
 
 # Why a sample (one command) failed; a discarded pair is counted under its failed half's reason.
 SAMPLE_FAILURES = ("timeout", "joint_missing", "invalid_joint_state", "zero_stamp", "clock_skew",
-                   "sensation_missing", "invalid_reading", "ground_truth_missing", "preempted")
+                   "sensation_missing", "invalid_reading", "ground_truth_missing", "preempted", "moved")
 # Why an input message was rejected (it changes nothing else).
 MESSAGE_REJECTS = ("joint_missing", "invalid_joint_state", "stamp_backwards", "zero_stamp", "invalid_reading",
                    "invalid_ground_truth")
@@ -74,6 +84,8 @@ FIXES = {
                        "sensation.size, or set sensation.invalid_rays",
     "ground_truth_missing": "no ground-truth position stamped after settling: check ground_truth.topic",
     "preempted": "a new command came before the arm settled: is another node commanding the arm?",
+    "moved": "the arm moved on before a sensation stamped during its rest arrived (segmentation: stillness): "
+             "rests must last longer than the sensor's period; check the sensor's rate, or lower settle.settle_time",
 }
 
 
@@ -270,7 +282,9 @@ class Pairer:
         self.gt_dims = config.ground_truth.dims if config.ground_truth else 0
         self.gt_arrival = bool(config.ground_truth and config.ground_truth.stamp_source == "arrival")
         self.now_ns = 0
-        self.commands = 0                  # commands received
+        self.stillness = config.segmentation == "stillness"
+        self.commands = 0                  # commands received (ignored with segmentation: stillness)
+        self.rests = 0                     # rests detected (segmentation: stillness): one sample each
         self.samples_ok = 0
         self.attempted = 0                 # pairs completed (valid or discarded)
         self.discarded = 0
@@ -308,6 +322,12 @@ class Pairer:
         self._first_half: Optional[Sample] = None
         self._out: list[PairedTransition] = []
         self.finished: list[Sample] = []   # samples finished since the last pop (for logging)
+        # segmentation: stillness: the rest tracker (runs beside the sample that waits for its sensation)
+        self._anchor: Optional[np.ndarray] = None    # the pose the hold window is measured from
+        self._resting = False              # the current hold was taken as a rest, and the arm is still there
+        self._rest_pose: Optional[np.ndarray] = None
+        self._rest_seen = 0                # stamp of the latest joint state still in the rest
+        self._rest_end: Optional[int] = None   # stamp of the first joint state after the rest (None: still resting)
 
     # ------------------------------------------------------------------ counters
     @property
@@ -328,7 +348,7 @@ class Pairer:
         return self._sens_bytes
 
     def counters(self) -> dict[str, int]:
-        out = {"commands": self.commands, "samples_done": self.samples_done, "samples_ok": self.samples_ok,
+        out = {"commands": self.commands, "rests": self.rests, "samples_done": self.samples_done, "samples_ok": self.samples_ok,
                "attempted": self.attempted, "valid": self.valid, "discarded": self.discarded,
                "joint_states": self.joint_states, "sensations": self.sensations,
                "rejected_messages": sum(self.rejected.values()), "consecutive_failures": self.consecutive_failures,
@@ -367,11 +387,15 @@ class Pairer:
         self.now_ns = max(self.now_ns, int(arrival_ns))
 
     def command(self, target: Sequence[float], arrival_ns: int) -> None:
-        """A motor command was sent to the arm (joint positions in the config's joint order)."""
+        """A motor command was sent to the arm (joint positions in the config's joint order). With
+        ``segmentation: stillness`` it is only counted: the rests make the samples."""
         t = np.asarray(target, dtype=np.float64).reshape(-1)
         if t.size != len(self.names) or not np.all(np.isfinite(t)):
             raise ValueError(f"command={t.tolist()}: expected {len(self.names)} finite joint positions")
         self._clock(arrival_ns)
+        if self.stillness:
+            self.commands += 1
+            return
         if self._phase != "idle":
             self._fail("preempted", "a new command arrived before this one " + (
                 "settled; " + self._moving_detail() if self._phase == "moving" else
@@ -454,11 +478,12 @@ class Pairer:
 
     def _observe(self, stamp: int, pos: np.ndarray, vel: np.ndarray) -> None:
         self.pose = pos
+        if self.stillness:
+            self._observe_still(stamp, pos, vel)
+            return
         if self._phase != "moving":
             return
-        err = pos - self._sample.target
-        if self.continuous.any():
-            err = np.where(self.continuous, _wrap(err), err)
+        err = self._error(pos, self._sample.target)
         ratio = float(np.max(np.abs(err) / self.tol))
         if ratio > 1.0:
             self._win.clear()
@@ -480,6 +505,74 @@ class Pairer:
             self._settle(stamp)
             return
         self._note(ratio, err, speed)
+
+    def _error(self, pos: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        err = pos - ref
+        if self.continuous.any():
+            err = np.where(self.continuous, _wrap(err), err)
+        return err
+
+    def _observe_still(self, stamp: int, pos: np.ndarray, vel: np.ndarray) -> None:
+        """segmentation: stillness: find the rests in the joint states (the same hold test as a
+        command's settling, with the hold's first pose in place of the target)."""
+        if self._resting:
+            if np.all(np.abs(self._error(pos, self._rest_pose)) <= self.tol):
+                self._rest_seen = stamp
+                self._try_complete()        # a sensation waiting for this confirmation
+                return
+            self._resting = False           # it left the rest: a sensation from now on is not the rest's
+            if self._phase == "waiting":
+                self._rest_end = stamp
+            self._anchor = None
+        if self._anchor is None or np.any(np.abs(self._error(pos, self._anchor)) > self.tol):
+            self._anchor = pos.copy()
+            self._win.clear()
+            self._not_before = stamp
+            if self._phase != "waiting":
+                self._prune(stamp)
+            else:
+                self._try_complete()
+                if self._phase != "waiting":
+                    self._prune(stamp)
+        win = self._win
+        win.append((stamp, self._error(pos, self._anchor), vel))
+        while len(win) > 2 and win[-1][0] - win[1][0] >= self.settle_ns:
+            win.popleft()
+        if win[-1][0] - win[0][0] < self.settle_ns:
+            return
+        speed = self._window_speed()
+        if speed is None or not bool(np.all(speed <= self.vthr)):
+            return
+        # a rest: one sample; the one before it (whose rest has ended) gets no more time
+        if self._phase == "waiting":
+            self._fail("moved", f"the arm left its rest (stamp {self._rest_end}) and came to rest again before a "
+                                f"sensation stamped during the rest arrived")
+        motor = self._anchor + np.mean(np.stack([w[1] for w in win]), axis=0)
+        if self.continuous.any():
+            motor = np.where(self.continuous, _wrap(motor), motor)
+        self._sample = Sample(index=self.rests, target=motor.copy(), motor=motor, settled_stamp_ns=stamp)
+        self.rests += 1
+        self._resting, self._rest_pose, self._rest_seen, self._rest_end = True, motor, stamp, None
+        self._win.clear()
+        self._phase = "waiting"
+        self._settled_arrival = self.now_ns
+        self._wait_issue = None
+        self._prune(stamp)
+        self._try_complete()
+
+    def _prune(self, stamp: int) -> None:
+        """Drop the buffered readings stamped before ``stamp``: no sample can take them."""
+        while self._sens and self._sens[0].stamp_ns < stamp:
+            self._drop_first()
+        while self._gt and self._gt[0].stamp_ns < stamp:
+            self._gt.popleft()
+
+    def _in_rest(self, stamp: int) -> Optional[bool]:
+        """segmentation: stillness: was the arm still in the waiting sample's rest at ``stamp``?
+        None: not known yet (no joint state that late)."""
+        if stamp <= self._rest_seen:       # a joint state this late or later was still in the rest
+            return True
+        return None if self._rest_end is None else False
 
     def _note(self, ratio: float, err: np.ndarray, speed: Optional[np.ndarray]) -> None:
         """Keep the closest the arm came to settling, to name it when the sample times out."""
@@ -577,6 +670,8 @@ class Pairer:
             return stamp >= self._not_before
         if self._phase == "waiting":
             return stamp >= self._sample.settled_stamp_ns
+        if self.stillness:                 # looking for the next rest
+            return not self._resting and stamp >= self._not_before
         return False
 
     def ground_truth(self, point: Optional[Sequence[float]], stamp_ns: int, arrival_ns: int) -> Optional[str]:
@@ -696,6 +791,8 @@ class Pairer:
             if skew:
                 self._fail("clock_skew", skew)
                 return
+            if self.stillness and not self._rest_holds(self._sens, s.settled_stamp_ns, "sensation"):
+                return
             hit = self._take(self._sens, s.settled_stamp_ns)
             if hit is None:
                 return
@@ -723,6 +820,8 @@ class Pairer:
             if skew:
                 self._fail("clock_skew", skew)
                 return
+            if self.stillness and not self._rest_holds(self._gt, s.settled_stamp_ns, "ground truth"):
+                return
             hit = self._take(self._gt, s.settled_stamp_ns)
             if hit is None:
                 return
@@ -734,6 +833,22 @@ class Pairer:
         self.consecutive_failures = 0
         self.recent_failures.clear()
         self._finish()
+
+    def _rest_holds(self, buf: collections.deque, stamp: int, what: str) -> bool:
+        """segmentation: stillness: is the first reading stamped at or after ``stamp`` one taken
+        during the rest? False while that is not known yet, or after failing the sample as moved."""
+        while buf and buf[0].stamp_ns < stamp:
+            if buf is self._sens:
+                self._drop_first()
+            else:
+                buf.popleft()
+        if not buf:
+            return False
+        inside = self._in_rest(buf[0].stamp_ns)
+        if inside is False:
+            self._fail("moved", f"the first {what} after the rest began is stamped {buf[0].stamp_ns}, after the arm "
+                                f"left the rest (stamp {self._rest_end})")
+        return bool(inside)
 
     def _fail(self, reason: str, detail: str = "") -> None:
         self._sample.failure = reason
@@ -747,10 +862,19 @@ class Pairer:
     def _finish(self) -> None:
         s, self._sample = self._sample, None
         self._phase = "idle"
-        self._win.clear()
-        self._sens.clear()
-        self._sens_bytes = 0
-        self._gt.clear()
+        if self.stillness:       # the rest tracker goes on: keep what the next rest may take
+            self._rest_end = None
+            if self._resting:
+                self._sens.clear()
+                self._sens_bytes = 0
+                self._gt.clear()
+            else:
+                self._prune(self._not_before)
+        else:
+            self._win.clear()
+            self._sens.clear()
+            self._sens_bytes = 0
+            self._gt.clear()
         self.finished.append(s)
         if s.index % 2 == 0:
             self._first_half = s
