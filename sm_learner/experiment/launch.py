@@ -146,7 +146,10 @@ def resolve_robot(config: dict[str, Any], args: argparse.Namespace) -> None:
     # the arm's controller and the bridge, and the recorder (which subscribes once the explorer's
     # publisher shows up): no command goes out before all of them listen, so the bag holds every one
     params.setdefault("explorer", {}).setdefault("command_subscribers", 2 + ("recorder" in config["nodes"]))
-    raw = [cfg.command_topic, cfg.joint_state_topic, cfg.sensation_topic]
+    if not cfg.command_topic and "explorer" in config["nodes"]:
+        raise SystemExit(f"--robot {config['robot']}: segmentation: stillness with no command.topic: nothing is "
+                         f"commanded, so drop 'explorer' from --nodes (something else moves the arm)")
+    raw = [t for t in (cfg.command_topic, cfg.joint_state_topic, cfg.sensation_topic) if t]
     if cfg.ground_truth:
         raw.append(cfg.ground_truth.topic)
     config["robot_topics"] = raw
