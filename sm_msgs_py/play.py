@@ -1,7 +1,8 @@
 """sm-play BAG: republish a bag's topics onto the graph, the way ``ros2 bag play`` does.
 
 ``sm-play BAG [--topics T ...] [--rate R] [--loop]``. BAG is one .mcap file or a rosbag2 folder
-(metadata.yaml and *.mcap, played in name order). Each topic is published with the QoS the bag
+(metadata.yaml and *.mcap, its files merged in log-time order). The bag is streamed, never loaded:
+memory stays bounded by a short per-file reorder window whatever the bag's size. Each topic is published with the QoS the bag
 recorded for it (``offered_qos_profiles``: reliable only if every recorded offer was, transient
 local likewise), the CDR bytes exactly as stored, in log-time order; header stamps inside the
 messages stay as recorded (the robot bridge pairs on those).
@@ -27,17 +28,19 @@ messages stay as recorded (the robot bridge pairs on those).
 from __future__ import annotations
 
 import argparse
+import heapq
 import os
 import signal
 import sys
 import time
+import warnings
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any, Iterator, Optional, Sequence
 
 import yaml
 
 from . import ros_env
-from .bag import bag_files
+from .bag import BagDamagedWarning, bag_files
 
 
 _RELIABILITY = {"reliable": "RELIABLE", "1": "RELIABLE", "best_effort": "BEST_EFFORT", "2": "BEST_EFFORT"}
@@ -63,36 +66,91 @@ def recorded_qos(text: str) -> dict[str, Any]:
             "depth": depth, "recorded": True}
 
 
-def read_bag(files: Sequence[Path], wanted: Optional[set]) -> tuple[dict, list]:
-    """Channels {topic: (type, qos)} and messages [(log_ns, topic, cdr)] in log-time order."""
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
+# a file's messages are played in log-time order through a reorder window this long (log time)
+# and this big: our recorder writes each message as its callback runs (wall clock, one thread), so
+# its files are in log-time order unless the clock steps back; another writer's may be nearly so
+REORDER_NS = 500_000_000
+REORDER_BYTES = 16 << 20
+
+
+def bag_channels(files: Sequence[Path], wanted: Optional[set]) -> tuple[dict, Optional[int]]:
+    """Channels {topic: (type, qos)} of the bag's files (the first file naming a topic wins) and
+    how many messages they hold on the played topics (None when a file has no statistics). From
+    each file's summary; a file without one is scanned for its channel records (nothing kept)."""
+    from mcap.reader import make_reader
+
+    from .bag import BagReader
 
     channels: dict[str, tuple[str, dict]] = {}
-    messages: list[tuple[int, int, str, bytes]] = []
-    for fi, path in enumerate(files):
-        schemas: dict[int, str] = {}
-        by_id: dict[int, str] = {}
-        with open(path, "rb") as f:
-            try:
-                for rec in StreamReader(f, validate_crcs=True, record_size_limit=max(1024, path.stat().st_size)).records:
-                    if isinstance(rec, Schema):
-                        schemas[rec.id] = rec.name
-                    elif isinstance(rec, Channel):
-                        by_id[rec.id] = rec.topic
-                        if rec.topic not in channels:
-                            channels[rec.topic] = (schemas.get(rec.schema_id, ""),
-                                                   recorded_qos(rec.metadata.get("offered_qos_profiles", "")))
-                    elif isinstance(rec, Message):
-                        topic = by_id.get(rec.channel_id)
-                        if topic is not None and (wanted is None or topic in wanted):
-                            messages.append((rec.log_time, fi, topic, bytes(rec.data)))
-            except Exception as exc:  # noqa: BLE001 - a damaged bag: play what was intact
-                print(f"[sm-play] {path}: damaged after {len(messages)} message(s): {exc}", file=sys.stderr)
-    messages.sort(key=lambda m: (m[0], m[1]))   # log time; stable within a file
+    total: Optional[int] = 0
+    for path in files:
+        summary = None
+        try:
+            with open(path, "rb") as f:
+                summary = make_reader(f).get_summary()
+        except Exception:  # noqa: BLE001 - no usable summary: scan instead
+            summary = None
+        if summary is not None:
+            schemas, chans = summary.schemas, summary.channels
+        else:
+            schemas, chans = BagReader(path).schemas_and_channels()
+        for ch in chans.values():
+            if ch.topic not in channels:
+                schema = schemas.get(ch.schema_id)
+                channels[ch.topic] = (schema.name if schema is not None else "",
+                                      recorded_qos(ch.metadata.get("offered_qos_profiles", "")))
+        if summary is None or summary.statistics is None:
+            total = None
+        elif total is not None:
+            counts = summary.statistics.channel_message_counts
+            total += sum(counts.get(cid, 0) for cid, ch in chans.items() if wanted is None or ch.topic in wanted)
     if wanted is not None:
         channels = {t: c for t, c in channels.items() if t in wanted}
-    return channels, [(t, topic, data) for t, _, topic, data in messages]
+    return channels, total
+
+
+def file_messages(path: Path, wanted: Optional[set], late: dict) -> Iterator[tuple[int, str, bytes]]:
+    """One file's messages (log_ns, topic, cdr), streamed by :class:`BagReader` in log-time order
+    within the reorder window (REORDER_NS of log time, at most REORDER_BYTES held). A message older
+    than one already played (out of order by more than the window) is played as read and counted in
+    ``late[path]``. A damaged file plays what was intact and says so."""
+    from .bag import BagReader
+
+    reader = BagReader(path)
+    heap: list = []
+    held = seq = read = 0
+    newest = last = None
+
+    def out():
+        nonlocal held, last
+        t, _, topic, data = heapq.heappop(heap)
+        held -= len(data)
+        if last is not None and t < last:
+            late[path] = late.get(path, 0) + 1
+        last = t if last is None else max(last, t)
+        return t, topic, data
+
+    for m in reader.messages(topics=wanted, decode=False):
+        data = m.message if isinstance(m.message, bytes) else bytes(m.message)
+        read += 1
+        newest = m.log_time_ns if newest is None else max(newest, m.log_time_ns)
+        heapq.heappush(heap, (m.log_time_ns, seq, m.topic, data))   # seq: equal times keep file order
+        seq += 1
+        held += len(data)
+        while heap and (heap[0][0] < newest - REORDER_NS or held > REORDER_BYTES):
+            yield out()
+    while heap:
+        yield out()
+    if reader.damaged:
+        print(f"[sm-play] {path}: damaged after {read} message(s): {reader.error}", file=sys.stderr)
+
+
+def bag_messages(files: Sequence[Path], wanted: Optional[set], late: Optional[dict] = None
+                 ) -> Iterator[tuple[int, str, bytes]]:
+    """The messages (log_ns, topic, cdr) of all the bag's files merged in log-time order (equal
+    times: the earlier file first), streamed: memory is bounded by the reorder windows, not the bag."""
+    late = {} if late is None else late
+    return heapq.merge(*(file_messages(p, wanted, late) for p in files), key=lambda m: m[0])
 
 
 def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, loop: bool = False,
@@ -109,7 +167,7 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
 
     files = bag_files(Path(bag))
     wanted = {("/" + t.lstrip("/")) for t in topics} if topics else None
-    channels, messages = read_bag(files, wanted)
+    channels, total = bag_channels(files, wanted)
     if wanted:
         missing = sorted(wanted - set(channels))
         if missing:
@@ -127,6 +185,9 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
     previous = {s: signal.signal(s, lambda *_: stop.update(now=True)) for s in (signal.SIGINT, signal.SIGTERM)}
     node = rclpy.create_node("sm_play")
     counts = {t: 0 for t in channels}
+    quiet_damage = warnings.catch_warnings()     # a damaged file is reported by file_messages
+    quiet_damage.__enter__()
+    warnings.simplefilter("ignore", BagDamagedWarning)
     try:
         pubs = {}
         for topic, (type_name, q) in channels.items():
@@ -141,7 +202,6 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
             clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(
                 history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE))
             clock_msg = Clock()
-        last_clock = None
         deadline = time.monotonic() + wait
         while time.monotonic() < deadline and not stop["now"]:
             if all(p.get_subscription_count() > 0 for p, _ in pubs.values()) and (
@@ -151,7 +211,7 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
         unmatched = sorted(t for t, (p, _) in pubs.items() if p.get_subscription_count() == 0)
         if unmatched:
             say(f"no subscriber after {wait:g}s on {unmatched}; playing anyway")
-        say(f"playing {len(messages)} message(s) on {len(pubs)} topic(s) from {bag} at "
+        say(f"playing {total if total is not None else 'the'} message(s) on {len(pubs)} topic(s) from {bag} at "
             f"{'as fast as subscribers take it' if rate == 0 else f'rate {rate:g}'}{' in a loop' if loop else ''}")
         # rate 0: how many messages may be in flight per topic before waiting for acknowledgements
         window = {}
@@ -160,18 +220,21 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
                       if i.qos_profile.history == HistoryPolicy.KEEP_LAST]
             window[topic] = max(1, min(depths) // 2) if depths else 50
         unacked = {t: 0 for t in pubs}
+        late: dict = {}
         while not stop["now"]:
             t0_wall = time.monotonic()
-            t0_log = messages[0][0] if messages else 0
-            for log_ns, topic, data in messages:
+            t0_log = None
+            last_clock = None              # each loop starts the clock again from the bag's start
+            for log_ns, topic, data in bag_messages(files, wanted, late):
                 if stop["now"]:
                     break
+                if t0_log is None:
+                    t0_log = log_ns
                 if rate > 0:
                     delay = t0_wall + (log_ns - t0_log) * 1e-9 / rate - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)
-                if clock_pub is not None and (last_clock is None or log_ns >= last_clock + 10_000_000
-                                              or log_ns < last_clock):
+                if clock_pub is not None and (last_clock is None or log_ns >= last_clock + 10_000_000):
                     clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(log_ns, 1_000_000_000)
                     clock_pub.publish(clock_msg)
                     last_clock = log_ns
@@ -190,8 +253,12 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
         for pub, reliable in pubs.values():
             if reliable and not stop["now"]:
                 pub.wait_for_all_acked(Duration(seconds=2.0))
+        for path, n in late.items():
+            say(f"{path}: {n} message(s) more than {REORDER_NS * 1e-9:g} s (or {REORDER_BYTES >> 20} MB) out of "
+                f"log-time order: played as read")
         say("published " + ", ".join(f"{t}: {n}" for t, n in counts.items()))
     finally:
+        quiet_damage.__exit__(None, None, None)
         node.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in previous.items():

@@ -97,3 +97,56 @@ def test_play_loop_until_ctrl_c_and_bad_topic(tmp_path):
     bad = start(["-m", "sm_msgs_py.play", str(bag), "--topics", "/nope"], tmp_path / "bad.log")
     assert bad.wait(timeout=60) == 2
     assert wait_for(lambda: "'/nope'] not in" in (tmp_path / "bad.log").read_text(), 10)
+
+
+def _write(path, times, size=16, topic="/blob"):
+    """A bag of std_msgs/String messages of ``size`` characters at the given log times (in file order)."""
+    with BagWriter(path) as w:
+        w.add_topic(topic, "std_msgs/msg/String", topics.STREAM_QOS)
+        for i, t in enumerate(times):
+            w.write(topic, String(data=f"{i:08d}".ljust(size, "x")), int(t))
+    return path
+
+
+def test_bag_files_merge_in_log_time_order_streamed(tmp_path):
+    """A folder's files are merged by log time (not played file after file); a file slightly out of
+    order is put back in order; one out by more than the reorder window is played as read and counted."""
+    from sm_msgs_py.play import REORDER_NS, bag_messages
+    folder = tmp_path / "bag"
+    folder.mkdir()
+    ms = 1_000_000
+    a = _write(folder / "bag_0.mcap", [10 * ms, 30 * ms, 29 * ms, 50 * ms])        # 29 ms: 1 ms out of order
+    b = _write(folder / "bag_1.mcap", [20 * ms, 40 * ms, 60 * ms])
+    got = [t for t, _, _ in bag_messages([a, b], None)]
+    assert got == sorted(got) == [10 * ms, 20 * ms, 29 * ms, 30 * ms, 40 * ms, 50 * ms, 60 * ms]
+    late: dict = {}
+    c = _write(tmp_path / "late.mcap", [0, REORDER_NS, 3 * REORDER_NS, 10 * ms])   # 10 ms: far too late
+    got = [t for t, _, _ in bag_messages([c], None, late)]
+    assert got == [0, REORDER_NS, 10 * ms, 3 * REORDER_NS] and late == {c: 1}   # played when read
+    only = list(bag_messages([a], {"/nothing"}))
+    assert only == []
+
+
+def test_play_memory_is_bounded_not_the_bags_size(tmp_path):
+    """sm-play loaded every message first (a 20 GB camera bag ran out of memory): it now streams.
+    Its peak (tracemalloc) playing a bag ten times larger grows by far less than the bag."""
+    import tracemalloc
+    from sm_msgs_py.play import REORDER_BYTES, play
+    size = 100_000
+    small = _write(tmp_path / "small.mcap", [i * 10_000_000 for i in range(60)], size)
+    big = _write(tmp_path / "big.mcap", [i * 10_000_000 for i in range(600)], size)
+    assert big.stat().st_size > 3 * REORDER_BYTES            # much larger than what may be held
+
+    def peak(bag):
+        tracemalloc.start()
+        try:
+            counts = play(str(bag), rate=0, wait=0, quiet=True)
+            return counts, tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+    play(str(small), rate=0, wait=0, quiet=True)                 # warm: imports, message classes
+    c_small, p_small = peak(small)
+    c_big, p_big = peak(big)
+    assert c_small == {"/blob": 60} and c_big == {"/blob": 600}
+    grown = big.stat().st_size - small.stat().st_size
+    assert p_big - p_small < 0.25 * grown, (p_small, p_big, grown)
