@@ -156,19 +156,30 @@ class MujocoArmNode(SmNode):
         self.commands += 1
 
     def on_trajectory(self, msg: JointTrajectory) -> None:
+        if robot_io.is_hold(msg):       # the explorer's stop: no sample follows, so the scene stays
+            self.hold()
+            return
         points = trajectory_points(msg, self.names)
         for k, pt in enumerate(points):
             self._check_limits(pt[1], f"points[{k}].positions")
         stamp = self.now_ns()
         self.step_physics(stamp)
-        if robot_io.is_hold(msg):       # the explorer's stop: no sample follows, so the scene stays
-            self.holds += 1
-        else:
-            self._before_command(stamp)
+        self._before_command(stamp)
         try:
             self.robot.command(self.robot.time, points)
         except SimConfigError as exc:
             raise ContractError(exc.name, exc.value, exc.reason) from None
+
+    def hold(self) -> None:
+        """Stop and hold where the arm is now, as a controller's hold (and sm-fake-arm) does: the
+        hold's own point is the explorer's last measurement, which may be stale or, with the arm
+        sagging, just outside the limits; the reference steps to the measured pose (within the limits)."""
+        self.step_physics(self.now_ns())
+        self.holds += 1
+        pos, _ = self.robot.joint_state()
+        pos = np.clip(pos, self.low, self.high)
+        self.robot.command(self.robot.time, [(0.0, pos, np.zeros_like(pos), np.zeros_like(pos))])
+        self.get_logger().info("hold: stopped")
 
     def on_forward(self, msg: Float64MultiArray) -> None:
         target, _ = robot_io.decode_command(msg, self.names)
