@@ -166,9 +166,11 @@ def test_a_run_whose_samples_all_fail_stops_as_failed_naming_the_fix(tmp_path):
     assert summary["status"] == "failed" and summary["failed_nodes"] == ["robot"], summary["status"]
     assert summary["exit_codes"]["robot"] == 3
     assert summary["transitions"]["collected"] == 0
-    # the bridge's own final counters (the launcher may stop observing before they arrive)
+    # the bridge's own final counters, in its log and (the launcher waits for them) in the summary
     log = (run_dir / "logs" / "robot.log").read_text()
     assert "failed.clock_skew=6" in log and "received_commands=6" in log, log[-2000:]
+    assert summary["robot"]["failed_samples_by_reason"] == {"clock_skew": 6}, summary["robot"]
+    assert summary["robot"]["commands"] == 6 and summary["node_counters"]["sm_robot"]["final"] == 1
     # the console names the reason and the fix
     assert "the last 6 samples all failed" in text and "3.0" in text and "stamp_source: arrival" in text, text[-3000:]
 

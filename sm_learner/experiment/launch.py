@@ -577,6 +577,24 @@ def echo_dry_run(explorer: "Proc", seen: int) -> int:
     return seen + end
 
 
+FINAL_COUNTERS_WAIT_S = 3.0
+
+
+def await_final_counters(procs: list[Proc], obs: "Observed", idle, timeout: float = FINAL_COUNTERS_WAIT_S) -> list[str]:
+    """Wait (at most ``timeout`` s) until every node that exited has its last counters (``final``
+    = 1) in ``obs``: a node that ended on its own (the bridge's fail_after, the explorer at its
+    target) published them as it went, and they could still be in flight when the summary was
+    written (its section, e.g. the bridge's ``robot``, then came out empty). A node killed by a
+    signal sends none and is not waited for. Returns the nodes whose final counters never came."""
+    names = [NODE_NAMES.get(p.name) for p in procs if p.popen.returncode is not None and p.popen.returncode >= 0]
+    names = [n for n in names if n]
+    missing = lambda: [n for n in names if obs.diagnostics.get(n, {}).get("final") != 1.0]  # noqa: E731
+    deadline = time.monotonic() + timeout
+    while missing() and time.monotonic() < deadline:
+        idle()
+    return missing()
+
+
 def robot_summary(config: dict[str, Any], sim: dict[str, float]) -> dict[str, Any]:
     """The bridge's accounting: commands, samples, discarded pairs and rejected messages by reason."""
     by = lambda prefix: {k[len(prefix):]: int(v) for k, v in sim.items() if k.startswith(prefix) and v}  # noqa: E731
@@ -815,6 +833,7 @@ def main(argv: list[str] | None = None) -> int:
         stop_all(procs, idle=idle)
         for _ in range(10):  # counters still queued
             idle()
+        await_final_counters(procs, obs, idle)
         await_remote_learner(config, obs, idle)
         for p in procs:
             rc = p.popen.returncode

@@ -23,6 +23,7 @@ change (:meth:`Pairer.diagnosis`) and exits with code 3, so the launcher stops t
 from __future__ import annotations
 
 import time
+from typing import Optional
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -63,6 +64,7 @@ class RobotBridgeNode(SmNode):
         self._done_reported = -1
         self._silent = False
         self._last_warn: dict[str, float] = {}
+        self._stopping_since: Optional[float] = None   # fail_after reached: exiting once the counters can go out
 
         latched = topics.LATCHED_QOS
         self.pub_world = self.create_publisher(String, topics.WORLD_DESCRIPTION.name, latched)
@@ -105,6 +107,8 @@ class RobotBridgeNode(SmNode):
             self.get_logger().warning(text)
 
     def on_command(self, msg) -> None:
+        if self._stopping_since is not None:
+            return
         if robot_io.is_hold(msg):  # the explorer's stop: no sample
             self.get_logger().info(f"hold (stop) command on {self.cfg.command_topic}")
             return
@@ -118,6 +122,8 @@ class RobotBridgeNode(SmNode):
         self._after()
 
     def on_joint_state(self, msg: JointState) -> None:
+        if self._stopping_since is not None:
+            return
         names, pos, vel, stamp = robot_io.joint_state_values(msg)
         reason = self.pairer.joint_state(names, pos, vel, stamp, self.now_ns())
         if reason:
@@ -126,6 +132,8 @@ class RobotBridgeNode(SmNode):
         self._after()
 
     def on_sensation(self, msg) -> None:
+        if self._stopping_since is not None:
+            return
         values, stamp, why = robot_io.sensation_values(msg, self.cfg)
         if self._silent:
             self._silent = False
@@ -137,6 +145,8 @@ class RobotBridgeNode(SmNode):
         self._after()
 
     def on_ground_truth(self, msg: PointStamped) -> None:
+        if self._stopping_since is not None:
+            return
         point, stamp = robot_io.point_values(msg)
         self.pairer.ground_truth(point, stamp, self.now_ns())
         self._after()
@@ -162,11 +172,15 @@ class RobotBridgeNode(SmNode):
         for w in self.pairer.warnings:
             self._warn(w.split(" ", 1)[0] + " drift", w)
         self.pairer.warnings.clear()
+        if self._stopping_since is not None:
+            self._finish_when_heard()
+            return
         if self.fail_after and self.pairer.consecutive_failures >= self.fail_after and self.exit_code == 0:
             self.get_logger().fatal(f"stopping: the last {self.pairer.consecutive_failures} samples all failed: "
                                     + self.pairer.diagnosis())
             self._publish_status(force=True)
-            self.finish(3)
+            self._stopping_since = time.monotonic()
+            self._finish_when_heard()
             return
         for t in self.pairer.pop_transitions():
             if self.held_out is not None:
@@ -184,6 +198,13 @@ class RobotBridgeNode(SmNode):
         if done != self._done_reported:  # a command finished: tell the explorer at once
             self._done_reported = done
             self._publish_status(force=True)
+
+    def _finish_when_heard(self) -> None:
+        """Exit 3 once the final counters can reach the launcher: a bridge that fails within its
+        first second may exit before discovery matched the launcher's /diagnostics reader, and
+        its counters were then lost (summary.json's robot section came out empty). At most 3 s."""
+        if self._diag_pub.get_subscription_count() > 0 or time.monotonic() - self._stopping_since > 3.0:
+            self.finish(3)
 
     def _publish_held_out(self) -> None:
         m = np.stack(self.held_out.motor).astype(np.float32)
