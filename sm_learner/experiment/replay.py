@@ -524,7 +524,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip curves.png and projection.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar or status lines")
     p.add_argument("--robot", metavar="FILE", help="robot config YAML: pair the bags' raw robot topics (command, "
-                   "joint states, sensation, optional ground truth) into transitions, as the live bridge does")
+                   "joint states, sensation, optional ground truth) into transitions, as the live bridge does; "
+                   "with segmentation: stillness each rest of the arm is a sample and no command topic is needed")
     return p
 
 
