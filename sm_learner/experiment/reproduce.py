@@ -114,7 +114,7 @@ class Case:
 
 
 def schedule(mode: str = "default", trials: int | None = None, scale: float = 1.0) -> dict[str, Case]:
-    """The cases of a run. ``default``: sized for about an hour on 2 CPU cores; ``paper``: the
+    """The cases of a run. ``default``: the paper's metric result within 75 minutes on 2 idle CPU cores; ``paper``: the
     paper's 2e6 steps on 3e6 transitions (a GPU's work); ``quick``: the CI smoke size. ``scale``
     multiplies every case's steps (a longer run on a faster or idler machine)."""
     decay = 0
@@ -125,9 +125,12 @@ def schedule(mode: str = "default", trials: int | None = None, scale: float = 1.
         st = dict(discrete=200, arm=200, rgb=100, long=200)
         n, ev, tr = 3_000, 100, 2
     else:
-        # Sized for the shared 2-core machine (about 10 minutes when idle; it ran at a sixth of
-        # that speed under the team's load). --scale 4 is about 40 minutes on the idle machine.
-        st = dict(discrete=3_000, arm=3_000, rgb=1_000, long=3_000)
+        # Long enough for the paper's metric result (calibrated with 3 trials: MMT Q_p 0.0013 on
+        # the discrete world, 0.0116 on the arm, 0.0114 with the RGB camera at dim_H 25 after
+        # 24,000 steps; 12,000 missed all three; MM's loss 7e-7), the SELU/ReLU case long enough
+        # for its Q_h curves. Predicted 39-46 min with --jobs 2 on an idle 2-core machine
+        # (~1,000 model-steps/s per core at 10 members; docs/reproduction.md).
+        st = dict(discrete=24_000, arm=24_000, rgb=24_000, long=40_000)
         n, ev, tr = 100_000, 250, 10
     st = {k: max(1, int(round(v * scale))) for k, v in st.items()}
     tr = trials or tr
