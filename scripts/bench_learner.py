@@ -129,10 +129,12 @@ def main() -> None:
     ap.add_argument("--transitions", type=int, default=20_000)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1: one per process)")
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--quick", action="store_true", help="8 rounds of 0.2 s per figure (~15 s in all)")
+    ap.add_argument("--chunk", type=int, default=50,
+                    help="steps per Trainer.train() call (each call loads the datasets once)")
+    ap.add_argument("--quick", action="store_true", help="8 rounds of 0.2 s per figure (~20 s in all)")
     a = ap.parse_args()
     if a.quick:
-        a.rounds, a.seconds, a.transitions = 8, 0.2, 5000
+        a.rounds, a.seconds, a.transitions, a.chunk = 8, 0.2, 5000, 20
     torch.set_num_threads(a.threads)
     dev = select_device(a.device)
     sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
@@ -151,9 +153,9 @@ def main() -> None:
     figs = {k: [] for k in ("plain", "fast10", "auto10", "arm10", "sgemm", "eval")}
     for r in range(a.rounds):
         figs["plain"].append(timed(plain, a.seconds, sync))
-        figs["fast10"].append(100 * timed(lambda: fast10.train(data10, 10, progress=False), a.seconds, sync))
-        figs["auto10"].append(100 * timed(lambda: auto10.train(data10, 10, progress=False), a.seconds, sync))
-        figs["arm10"].append(100 * timed(lambda: arm10.train(arm_data, 10, progress=False), a.seconds, sync))
+        figs["fast10"].append(10 * a.chunk * timed(lambda: fast10.train(data10, a.chunk, progress=False), a.seconds, sync))
+        figs["auto10"].append(10 * a.chunk * timed(lambda: auto10.train(data10, a.chunk, progress=False), a.seconds, sync))
+        figs["arm10"].append(10 * a.chunk * timed(lambda: arm10.train(arm_data, a.chunk, progress=False), a.seconds, sync))
         figs["sgemm"].append(timed(lambda: A @ B, a.seconds, sync) * 2 * 2048 ** 3 / 1e9)
         figs["eval"].append(1.0 / timed(lambda: arm10.evaluate(arm_grid, arm_pos), a.seconds / 2, sync))
         if a.rounds <= 8 or (r + 1) % 5 == 0 or r + 1 == a.rounds:
@@ -198,7 +200,8 @@ def main() -> None:
                  "speedup_vs_plain": round(best["fast10"] / best["plain"], 2),
                  "sgemm_fraction": round(best["fast10"] * flops / 1e9 / best["sgemm"], 3)},
         "step_path": fast10.step_path, "threads": torch.get_num_threads(), "device": str(dev),
-        "rounds": a.rounds, "seconds_per_figure": a.seconds, "quick": bool(a.quick),
+        "rounds": a.rounds, "seconds_per_figure": a.seconds, "steps_per_train_call": a.chunk,
+        "transitions": a.transitions, "quick": bool(a.quick),
         "loadavg_start": [round(x, 2) for x in load0], "loadavg_end": [round(x, 2) for x in load1],
     }
     print(f"Trainer (10 members): {res['trainer10_model_steps_s']:.0f} model-steps/s = "
