@@ -121,3 +121,14 @@ def test_arm_diagnostic_clear_reach_disk_makes_mm_sensation_nearly_affine():
     assert json.loads(clear[2]) == [0.0, 0.0] and max(json.loads(before[2])) > 0.05
     r2 = lambda row: float(row[3].split()[0])  # noqa: E731
     assert r2(clear) > r2(before) + 0.3
+
+
+def test_a_part_child_never_starts_children_of_its_own(tmp_path):
+    """--jobs defaults to the cores; a part's child process must still run its one part itself."""
+    case = rp.schedule("quick")["discrete"].parts()[0]
+    cmd = rp.part_command(case, tmp_path, "quick", 0, None, None, True, 0, 1.0)
+    assert cmd[cmd.index("--jobs") + 1] == "1" and cmd[cmd.index("--part") + 1] == "MTM"
+    r = subprocess.run(cmd + ["--no-figures"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "child processes" not in r.stderr, r.stderr
+    assert (tmp_path / "discrete" / rp.RESULT.format("MTM")).exists()

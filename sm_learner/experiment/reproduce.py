@@ -477,18 +477,26 @@ def _run_children(cases: list[Case], out: Path, mode: str, seed: int, trials: in
         raise RuntimeError(f"case(s) failed: {', '.join(failed)}")
 
 
+def part_command(c: Case, out: Path, mode: str, seed: int, trials: int | None, device: str | None, resume: bool,
+                 threads: int, scale: float) -> list[str]:
+    """The command line of one part's child process: one part, in this process (``--jobs 1``:
+    a child never starts children of its own), one torch thread unless asked otherwise."""
+    cmd = [sys.executable, "-m", "sm_learner.experiment.reproduce", "--cases", c.name, "--part", c.tag,
+           "--out", str(out), "--jobs", "1",
+           "--seed", str(seed), "--summary", "none", "--threads", str(threads or 1)]
+    cmd += {"paper": ["--paper"], "quick": ["--quick"]}.get(mode, [])
+    cmd += (["--trials", str(trials)] if trials else []) + (["--device", device] if device else [])
+    cmd += ([] if resume else ["--fresh"]) + ["--scale", repr(scale)]
+    return cmd
+
+
 def _supervise(pending, running, failed, out, mode, seed, trials, device, resume, jobs, threads, scale) -> None:
     import subprocess
 
     while pending or running:
         while pending and len(running) < jobs:
             c = pending.pop(0)
-            cmd = [sys.executable, "-m", "sm_learner.experiment.reproduce", "--cases", c.name, "--part", c.tag,
-                   "--out", str(out),
-                   "--seed", str(seed), "--summary", "none", "--threads", str(threads or 1)]
-            cmd += {"paper": ["--paper"], "quick": ["--quick"]}.get(mode, [])
-            cmd += (["--trials", str(trials)] if trials else []) + (["--device", device] if device else [])
-            cmd += ([] if resume else ["--fresh"]) + ["--scale", repr(scale)]
+            cmd = part_command(c, out, mode, seed, trials, device, resume, threads, scale)
             # Its own session: on a shared machine with autogroup scheduling each part then gets
             # a process's share of the CPU, as the ROS nodes that launchers start do.
             running[f"{c.name}/{c.tag}"] = subprocess.Popen(cmd, start_new_session=True)
@@ -521,6 +529,7 @@ def run(case_names: list[str] | None = None, out: Path | str = "runs/reproduce",
         if len(cases) != 1 or part not in cases[0].regimes:
             raise ValueError(f"part={part}: needs one case that has this regime")
         units = [replace(cases[0], regimes=(part,))]
+        jobs, ray = 1, None  # one part runs here, never in children of its own
     else:
         units = [u for c in cases for u in c.parts()]
     prog = Progress(units, progress)
