@@ -26,6 +26,7 @@ from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import Latched, ParameterError, SmNode, run
 
 from sm_learner.data import ReplayBuffer
+from sm_learner.device import apply_thread_policy
 from sm_learner.trainer import TrainConfig, Trainer
 
 SUBSCRIBED_TOPICS = (topics.TRANSITIONS.name, topics.PROBE_MOTOR.name, topics.WORLD_DESCRIPTION.name)
@@ -70,6 +71,7 @@ class LearnerNode(SmNode):
                                  "resume=true but the file does not exist (resume never silently trains from scratch)")
         if threads > 0:
             torch.set_num_threads(threads)
+        self.torch_threads = torch.get_num_threads()  # what the Trainer keeps (0: torch's default)
 
         self.queue: collections.deque[codecs.Transitions] = collections.deque()
         self.motor_dim: int | None = None
@@ -166,6 +168,7 @@ class LearnerNode(SmNode):
     def _make_trainer(self) -> Trainer:
         if self.resume and self.checkpoint and os.path.exists(self.checkpoint):
             trainer = Trainer.load(self.checkpoint, device=self.device)
+            apply_thread_policy(self.torch_threads)  # the node's torch_threads, not the Trainer's default
             # this run's length wins; the schedule is the checkpoint's unless given explicitly
             trainer.config.max_steps = self.steps
             if self.explicit_decay:
@@ -173,7 +176,8 @@ class LearnerNode(SmNode):
             self.get_logger().info(f"resumed from {self.checkpoint} at step {trainer.step_count} "
                                    f"(continuing to {self.steps}, lr decay over {trainer.config.lr_decay_steps})")
             return trainer
-        trainer = Trainer(self.config, self.buffer.motor_dim, self.buffer.sensation_dim, device=self.device)
+        trainer = Trainer(self.config, self.buffer.motor_dim, self.buffer.sensation_dim, device=self.device,
+                          threads=self.torch_threads)
         trainer.fit_normalization(self.buffer)
         self.get_logger().info(f"normalisation fixed from {len(self.buffer)} warm-up transitions; "
                                f"training {self.steps} steps on {trainer.device}")
