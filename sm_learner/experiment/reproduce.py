@@ -47,6 +47,7 @@ from sm_sim import Exploration, make_world
 from ..data import TransitionData
 from ..history import History, truncate_history
 from ..metrics import dissimilarities
+from ..device import apply_thread_policy
 from ..trainer import TrainConfig, Trainer
 from .outputs import write_atomic, write_json
 
@@ -211,8 +212,9 @@ def _collect(case: Case, seed: int, progress: Progress):
 
 
 def run_case(case: Case, out: Path, seed: int, progress: Progress, device: str | None = None,
-             resume: bool = True) -> dict:
-    """Train one case (resuming from its checkpoint when allowed) and write its result."""
+             resume: bool = True, threads: int | None = None) -> dict:
+    """Train one case (resuming from its checkpoint when allowed) and write its result.
+    ``threads``: torch CPU threads (None: the Trainer's one thread per process)."""
     cdir = out / case.name
     cdir.mkdir(parents=True, exist_ok=True)
     key = case.config_key(seed)
@@ -238,11 +240,12 @@ def run_case(case: Case, out: Path, seed: int, progress: Progress, device: str |
     prior_s = 0.0
     if resume and ckpt.exists() and meta_path.exists() and json.loads(meta_path.read_text()).get("config") == key:
         trainer = Trainer.load(ckpt, device=device)
+        apply_thread_policy(threads)
         prior_s = float(json.loads(meta_path.read_text()).get("train_s", 0.0))
         progress.say(f"{label}: resuming from step {trainer.step_count} ({ckpt})")
     if trainer is None:
         trainer = Trainer(config, datasets[0].motor_dim, datasets[0].sensation_dim, members=len(members),
-                          seeds=[seed + k for _, k in members], device=device)
+                          seeds=[seed + k for _, k in members], device=device, threads=threads)
         trainer.fit_normalization(datasets)
     for r in case.regimes:
         truncate_history(cdir / f"{r}.csv", trainer.step_count + (0 if trainer.step_count == 0 else 1))
@@ -544,7 +547,8 @@ def run(case_names: list[str] | None = None, out: Path | str = "runs/reproduce",
         elif jobs > 1:
             _run_children(units, out, mode, seed, trials, device, resume, jobs, threads, prog, scale)
         for u in units:
-            res = run_case(u, out, seed, prog, device, resume=True if (jobs > 1 or ray) else resume)
+            res = run_case(u, out, seed, prog, device, resume=True if (jobs > 1 or ray) else resume,
+                           threads=threads or None)
             results.setdefault(u.name, []).append(res)
     finally:
         results = {n: merge_parts(rs) for n, rs in results.items()}
