@@ -11,13 +11,13 @@ import json
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Callable, Sequence
 
 import numpy as np
 import torch
 
-from .data import FIELDS, ReplayBuffer, TransitionData, validate_arrays
+from .data import FIELDS, ReplayBuffer, TransitionData
 from .device import apply_thread_policy, select_device
 from .errors import LearnerDataError, NotReadyError, TrainingDivergedError
 from .fused import FusedStep
@@ -270,13 +270,7 @@ class Trainer:
         pred = self.model(m_t, s_t, m_t1)
         loss = (pred - s_t1).pow(2).sum(-1).mean(-1)  # (K,)
         losses = loss.detach().cpu().numpy().astype(np.float64)
-        bad = active & ~np.isfinite(losses)
-        if bad.any():
-            raise TrainingDivergedError(
-                f"loss became non-finite at step {step_no} for member(s) {np.flatnonzero(bad).tolist()}",
-                step=step_no, members=np.flatnonzero(bad).tolist())
-        newly = active & (losses < self.config.stop_loss)
-        update = active & ~newly
+        newly, update = self._judge(losses, step_no, active)
         if update.any():
             idx = np.flatnonzero(update)
             if update.all():
@@ -285,6 +279,20 @@ class Trainer:
                 total = loss[torch.as_tensor(idx, device=self.device)].sum()
             grads = torch.autograd.grad(total, self.params)
             self._adam(grads, update)
+        return self._account(losses, step_no, newly, update)
+
+    def _judge(self, losses: np.ndarray, step_no: int, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(members stopping now, members updating) from this step's losses; a non-finite loss of
+        an active member raises, naming the members. Shared by both step paths."""
+        bad = active & ~np.isfinite(losses)
+        if bad.any():
+            raise TrainingDivergedError(
+                f"loss became non-finite at step {step_no} for member(s) {np.flatnonzero(bad).tolist()}",
+                step=step_no, members=np.flatnonzero(bad).tolist())
+        newly = active & (losses < self.config.stop_loss)
+        return newly, active & ~newly
+
+    def _account(self, losses: np.ndarray, step_no: int, newly: np.ndarray, update: np.ndarray) -> np.ndarray:
         self.member_steps[update] += 1
         self.stopped |= newly
         self.step_count = step_no
@@ -298,13 +306,7 @@ class Trainer:
         weight = None if active.all() else torch.as_tensor(active, dtype=torch.float32, device=self.device)
         loss = self._fused.loss_and_grads(m_t, s_t, m_t1, s_t1, weight)
         losses = loss.cpu().numpy().astype(np.float64)
-        bad = active & ~np.isfinite(losses)
-        if bad.any():
-            raise TrainingDivergedError(
-                f"loss became non-finite at step {step_no} for member(s) {np.flatnonzero(bad).tolist()}",
-                step=step_no, members=np.flatnonzero(bad).tolist())
-        newly = active & (losses < self.config.stop_loss)
-        update = active & ~newly
+        newly, update = self._judge(losses, step_no, active)
         if update.any():
             grads = self._fused.grads
             if not update.all():  # stopped now or before: exactly zero, as autograd leaves them
@@ -312,11 +314,7 @@ class Trainer:
                 for g in grads:
                     g[zero] = 0
             self._adam(grads, update)
-        self.member_steps[update] += 1
-        self.stopped |= newly
-        self.step_count = step_no
-        self.last_loss = losses
-        return losses
+        return self._account(losses, step_no, newly, update)
 
     @torch.no_grad()
     def _adam(self, grads, update: np.ndarray) -> None:
