@@ -45,13 +45,20 @@ def test_mujoco_arm_stops_on_a_hold_whose_point_is_outside_the_limits(tmp_path):
             positions=array.array("d", [1.5, 0.0, 0.0, 0.0]), velocities=zeros, accelerations=zeros,
             time_from_start=Duration(sec=4, nanosec=0))]))
         assert spin(lambda: js[-1].position[0] > 0.2, 20), js[-1]          # on its way to 1.5
+        at_hold = js[-1].position[0]
         stale = [20.0, 0.0, 0.0, 0.0]                                         # outside every joint limit
         traj.publish(robot_io.encode_hold(stale, NAMES, 0.5))
         assert spin(lambda: "hold: stopped" in log.read_text(), 20), log.read_text()[-2000:]
         js.clear()
-        assert spin(lambda: len(js) > 5 and abs(js[-1].velocity[0]) < 0.01, 20), js[-1:]
+
+        def settled() -> bool:
+            """Still over the last 20 states: a turning point of the position actuator's ring-down
+            has zero velocity too, so one slow sample is not a stop (the CI failure of stop 19)."""
+            tail = [m.position[0] for m in js[-20:]]
+            return len(tail) == 20 and max(tail) - min(tail) < 2e-3 and abs(js[-1].velocity[0]) < 0.01
+        assert spin(settled, 30), [round(m.position[0], 4) for m in js[-20:]]
         stopped = js[-1].position[0]
-        assert 0.2 < stopped < 1.2, stopped                                  # held near where it was, not at 1.5
+        assert at_hold - 0.05 < stopped < 1.2, (at_hold, stopped)            # held near where it was, not at 1.5
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
