@@ -23,12 +23,8 @@ first joint in one message, the others in another), ``noise`` (encoder noise) an
 from __future__ import annotations
 
 import collections
-import math
 
 import numpy as np
-from geometry_msgs.msg import PointStamped
-from sensor_msgs.msg import JointState, LaserScan
-from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from sm_msgs_py import graph, topics
@@ -82,30 +78,17 @@ class FakeArmNode(SmNode):
         if extra:
             order.insert(1, extra)
         self.published_names = order
-        # what a ros2_control controller exposes on its parameter service (the explorer checks it)
-        self.declare_parameter("joints", list(self.names))
-        self.declare_parameter("command_interfaces", ["position"])
-        self.declare_parameter("interface_name", "position")
         self.order = [self.names.index(n) if n in self.names else -1 for n in order]
         self.rng = np.random.default_rng(seed + 7)
         self.motion = ArmMotion(np.zeros(len(self.names)), self.move_time)
         self.commands = 0
         self._cache: tuple | None = None
         self._delayed: collections.deque = collections.deque()   # (publish at ns, scan, tip)
-        self.pub_js = self.create_publisher(JointState, topics.ROBOT_JOINT_STATES, topics.COMMAND_QOS)
-        self.pub_scan = self.create_publisher(LaserScan, topics.ROBOT_SCAN, topics.SENSOR_QOS)
-        self.pub_tip = self.create_publisher(PointStamped, topics.ROBOT_TIP, topics.SENSOR_QOS)
-        self.pub_scene = self.create_publisher(PointStamped, topics.ROBOT_SCENE, topics.HISTORY_QOS)
-        self.traj_topic = topics.controller_topic(controller, "trajectory")
-        self.fwd_topic = topics.controller_topic(controller, "forward")
-        self.create_subscription(JointTrajectory, self.traj_topic, self.guarded(self.traj_topic, self.on_command),
-                                 topics.COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, self.fwd_topic, self.guarded(self.fwd_topic, self.on_command),
-                                 topics.COMMAND_QOS)
+        self.io = robot_io.ArmInterface(self, controller, self.names, self.on_command, self.on_command)
         self.create_timer(1.0 / js_rate, self.publish_joint_state)
         self.create_timer(1.0 / scan_rate, self.publish_scan)
         self._publish_scene(self.now_ns())
-        self.get_logger().info(f"fake arm: {self.traj_topic} / {self.fwd_topic}, joints {self.names} "
+        self.get_logger().info(f"fake arm: {self.io.trajectory_topic} / {self.io.forward_topic}, joints {self.names} "
                                f"(published as {order}), scene {scene}, move_time {self.move_time}s, "
                                f"joint states {js_rate:g}/s, scans {scan_rate:g}/s; clock_offset "
                                f"{self.clock_offset_ns * 1e-9:g}s, position_only {self.position_only}, split "
@@ -135,7 +118,7 @@ class FakeArmNode(SmNode):
 
     def _publish_scene(self, stamp: int) -> None:
         if self.publish_scene:
-            self.pub_scene.publish(robot_io.encode_point(self.scene.translation, stamp, "scene"))
+            self.io.scene.publish(robot_io.encode_point(self.scene.translation, stamp, "scene"))
 
     def publish_joint_state(self) -> None:
         stamp = self.now_ns()
@@ -146,12 +129,12 @@ class FakeArmNode(SmNode):
         p = [float(pos[i]) if i >= 0 else 0.02 for i in self.order]
         v = [float(vel[i]) if i >= 0 else 0.0 for i in self.order]
         if not self.split:
-            self.pub_js.publish(robot_io.encode_joint_state(self.published_names, p, v, stamp))
+            self.io.joint_states.publish(robot_io.encode_joint_state(self.published_names, p, v, stamp))
             return
         first = self.published_names.index(self.names[0])
         rest = [k for k in range(len(p)) if k != first]
-        self.pub_js.publish(robot_io.encode_joint_state([self.names[0]], [p[first]], [v[first]], stamp))
-        self.pub_js.publish(robot_io.encode_joint_state([self.published_names[k] for k in rest], [p[k] for k in rest],
+        self.io.joint_states.publish(robot_io.encode_joint_state([self.names[0]], [p[first]], [v[first]], stamp))
+        self.io.joint_states.publish(robot_io.encode_joint_state([self.published_names[k] for k in rest], [p[k] for k in rest],
                                                         [v[k] for k in rest], stamp))
 
     def reading(self, pos: np.ndarray) -> np.ndarray:
@@ -174,9 +157,9 @@ class FakeArmNode(SmNode):
         self._delayed.append((now + int(self.camera_latency * 1e9), scan, tip))
         while self._delayed and self._delayed[0][0] <= now:
             _, scan, tip = self._delayed.popleft()
-            self.pub_scan.publish(scan)
+            self.io.scan.publish(scan)
             if tip is not None:
-                self.pub_tip.publish(tip)
+                self.io.tip.publish(tip)
 
     def counters(self) -> dict[str, float]:
         return {"commands": self.commands}

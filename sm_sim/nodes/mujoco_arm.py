@@ -17,8 +17,6 @@ MTM-like scene, horizontally).
 from __future__ import annotations
 
 import numpy as np
-from geometry_msgs.msg import PointStamped
-from sensor_msgs.msg import JointState, LaserScan
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
@@ -100,29 +98,16 @@ class MujocoArmNode(SmNode):
         self.range_max = range_max if range_max > 0 else self.world.max_range
         self.names = list(self.world.joint_names)
         self.low, self.high = self.world.motor_low, self.world.motor_high
-        # what a ros2_control controller exposes on its parameter service (the explorer checks it)
-        self.declare_parameter("joints", list(self.names))
-        self.declare_parameter("command_interfaces", ["position"])
-        self.declare_parameter("interface_name", "position")
         self.commands = 0                       # sampling commands (the scene schedule counts these)
         self.holds = 0                          # the explorer's stop commands (sm_hold)
         self.late_s = 0.0                       # simulated time the node fell behind and gave up on
         self.t0_ns = self.now_ns()
-        self.pub_js = self.create_publisher(JointState, topics.ROBOT_JOINT_STATES, topics.COMMAND_QOS)
-        self.pub_scan = self.create_publisher(LaserScan, topics.ROBOT_SCAN, topics.SENSOR_QOS)
-        self.pub_tip = self.create_publisher(PointStamped, topics.ROBOT_TIP, topics.SENSOR_QOS)
-        self.pub_scene = self.create_publisher(PointStamped, topics.ROBOT_SCENE, topics.HISTORY_QOS)
-        self.traj_topic = topics.controller_topic(controller, "trajectory")
-        self.fwd_topic = topics.controller_topic(controller, "forward")
-        self.create_subscription(JointTrajectory, self.traj_topic, self.guarded(self.traj_topic, self.on_trajectory),
-                                 topics.COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, self.fwd_topic, self.guarded(self.fwd_topic, self.on_forward),
-                                 topics.COMMAND_QOS)
+        self.io = robot_io.ArmInterface(self, controller, self.names, self.on_trajectory, self.on_forward)
         self.create_timer(1.0 / rate, self.step_physics)
         self.create_timer(1.0 / js_rate, self.publish_joint_state)
         self.create_timer(1.0 / scan_rate, self.publish_scan)
         self._publish_scene(self.t0_ns)
-        self.get_logger().info(f"mujoco arm: {self.traj_topic} / {self.fwd_topic}, joints {self.names}, scene {scene}, "
+        self.get_logger().info(f"mujoco arm: {self.io.trajectory_topic} / {self.io.forward_topic}, joints {self.names}, scene {scene}, "
                                f"physics {rate:g}/s (timestep {self.robot.dt} s), joint states {js_rate:g}/s, scans "
                                f"{scan_rate:g}/s, rays {ray_frame}, gravity compensation {gravcomp}; "
                                f"room: {self.world.describe()}")
@@ -191,14 +176,14 @@ class MujocoArmNode(SmNode):
 
     def _publish_scene(self, stamp: int) -> None:
         if self.publish_scene:
-            self.pub_scene.publish(robot_io.encode_point(self.scene.translation, stamp, "scene"))
+            self.io.scene.publish(robot_io.encode_point(self.scene.translation, stamp, "scene"))
 
     # -- outputs --------------------------------------------------------------------------------
     def publish_joint_state(self) -> None:
         stamp = self.now_ns()
         self.step_physics(stamp)
         pos, vel = self.robot.joint_state()
-        self.pub_js.publish(robot_io.encode_joint_state(self.names, pos, vel, stamp))
+        self.io.joint_states.publish(robot_io.encode_joint_state(self.names, pos, vel, stamp))
 
     def publish_scan(self) -> None:
         stamp = self.now_ns()
@@ -207,9 +192,9 @@ class MujocoArmNode(SmNode):
         r = ranges.astype(np.float32)
         if free:
             r = np.where(r >= self.range_max, np.float32(np.inf), r)
-        self.pub_scan.publish(robot_io.encode_scan(r, stamp, self.range_max))
+        self.io.scan.publish(robot_io.encode_scan(r, stamp, self.range_max))
         if self.publish_tip:
-            self.pub_tip.publish(robot_io.encode_point(self.robot.tip(), stamp))
+            self.io.tip.publish(robot_io.encode_point(self.robot.tip(), stamp))
 
     def counters(self) -> dict[str, float]:
         wall = max((self.now_ns() - self.t0_ns) * 1e-9, 1e-9)

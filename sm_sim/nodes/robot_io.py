@@ -16,7 +16,7 @@ from sensor_msgs.msg import Image, JointState, LaserScan
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from sm_msgs_py import codecs
+from sm_msgs_py import cdr, codecs, topics
 from sm_msgs_py.codecs import stamp_from_ns, stamp_to_ns
 from sm_msgs_py.errors import ContractError
 
@@ -130,9 +130,14 @@ def decode_command(msg: Any, joint_names: Sequence[str]) -> tuple[np.ndarray, Op
 
 
 # ------------------------------------------------------------------ joint states, sensations
-def joint_state_values(msg: JointState) -> tuple[list[str], np.ndarray, np.ndarray, int]:
-    return (list(msg.name), np.array(msg.position, dtype=np.float64), np.array(msg.velocity, dtype=np.float64),
-            stamp_to_ns(msg.header.stamp))
+def _stamp_ns(msg: Any) -> int:
+    """A message's header stamp, from an rclpy message or from :func:`cdr.read`'s values."""
+    return msg.stamp_ns if isinstance(msg, tuple) else stamp_to_ns(msg.header.stamp)
+
+
+def joint_state_values(msg: JointState | cdr.JointStateData) -> tuple[list[str], np.ndarray, np.ndarray, int]:
+    return (list(msg.name), np.asarray(msg.position, dtype=np.float64), np.asarray(msg.velocity, dtype=np.float64),
+            _stamp_ns(msg))
 
 
 def encode_joint_state(names: Sequence[str], positions: Sequence[float], velocities: Sequence[float],
@@ -149,8 +154,8 @@ def sensation_values(msg: Any, cfg: RobotConfig) -> tuple[Any, int, str]:
     """(float32 sensation, a :class:`RawImage` to decode when paired, or None; header stamp; why it
     is unusable or ""). A scan's invalid rays follow ``sensation.invalid_rays``; an image's header
     is checked here, its pixels are decoded only if it is paired."""
-    stamp = stamp_to_ns(msg.header.stamp)
-    if isinstance(msg, LaserScan):
+    stamp = _stamp_ns(msg)
+    if isinstance(msg, (LaserScan, cdr.LaserScanData)):
         v = clean_ranges(np.frombuffer(msg.ranges, dtype=np.float32) if isinstance(msg.ranges, array.array)
                          else msg.ranges, msg.range_max, cfg.no_return, msg.range_min, cfg.invalid_rays)
         if v.size != cfg.sensation_size:
@@ -160,7 +165,7 @@ def sensation_values(msg: Any, cfg: RobotConfig) -> tuple[Any, int, str]:
                                  f"range_max] = [{msg.range_min:g}, {msg.range_max:g}]; sensation.invalid_rays "
                                  f"{cfg.invalid_rays})")
         return v, stamp, ""
-    if isinstance(msg, Image):
+    if isinstance(msg, (Image, cdr.ImageData)):
         channels = {"rgb8": 3, "bgr8": 3, "mono8": 1, "32FC3": 3}.get(msg.encoding)
         if channels is None:
             return None, stamp, f"encoding={msg.encoding!r}: must be one of rgb8, bgr8, mono8, 32FC3"
@@ -199,8 +204,9 @@ def encode_point(p: Sequence[float], stamp_ns: int, frame_id: str = "base") -> P
     return msg
 
 
-def point_values(msg: PointStamped) -> tuple[np.ndarray, int]:
-    return np.array([msg.point.x, msg.point.y, msg.point.z]), stamp_to_ns(msg.header.stamp)
+def point_values(msg: PointStamped | cdr.PointStampedData) -> tuple[np.ndarray, int]:
+    p = msg if isinstance(msg, tuple) else msg.point
+    return np.array([p.x, p.y, p.z]), _stamp_ns(msg)
 
 
 # ------------------------------------------------------------------ the controller behind the command topic
@@ -278,3 +284,26 @@ class ControllerCheck:
         return (f"no ros2_control controller found among the subscribers of {self.topic} ({subs}; answers "
                 f"{self.answers or 'none'}): check the controller is loaded and active, or for an arm without "
                 f"ros2_control set -p explorer.controller_check:=false")
+
+
+class ArmInterface:
+    """What a stand-in arm shows the graph as a ros2_control arm would: the controller's two command
+    topics, its parameters (``joints``, ``command_interfaces``, ``interface_name``: what the explorer's
+    controller check reads), /joint_states, the sensor's topics and the scene's translations.
+    sm-fake-arm and sm-mujoco-arm differ only in what happens behind it."""
+
+    def __init__(self, node: Any, controller: str, joint_names: Sequence[str], on_trajectory: Any,
+                 on_forward: Any) -> None:
+        node.declare_parameter("joints", list(joint_names))
+        node.declare_parameter("command_interfaces", ["position"])
+        node.declare_parameter("interface_name", "position")
+        self.joint_states = node.create_publisher(JointState, topics.ROBOT_JOINT_STATES, topics.COMMAND_QOS)
+        self.scan = node.create_publisher(LaserScan, topics.ROBOT_SCAN, topics.SENSOR_QOS)
+        self.tip = node.create_publisher(PointStamped, topics.ROBOT_TIP, topics.SENSOR_QOS)
+        self.scene = node.create_publisher(PointStamped, topics.ROBOT_SCENE, topics.HISTORY_QOS)
+        self.trajectory_topic = topics.controller_topic(controller, "trajectory")
+        self.forward_topic = topics.controller_topic(controller, "forward")
+        node.create_subscription(JointTrajectory, self.trajectory_topic,
+                                 node.guarded(self.trajectory_topic, on_trajectory), topics.COMMAND_QOS)
+        node.create_subscription(Float64MultiArray, self.forward_topic,
+                                 node.guarded(self.forward_topic, on_forward), topics.COMMAND_QOS)
