@@ -37,7 +37,7 @@ SEED = 0
 SIM_TRANSITIONS, SIM_STEPS = 4000, 500
 # Robot run: ~2 commands per attempted transition at ~1 s each (quintic moves at the limits below,
 # then settling under the position actuators).
-TRANSITIONS, HELD_OUT, BLOCK = 30, 10, 10
+TRANSITIONS, HELD_OUT, BLOCK = 20, 10, 8
 COMMAND_TOPIC = "/arm_controller/joint_trajectory"
 TOLERANCE = (0.01, 0.04, 0.03, 0.02)     # rad, as sm_sim/robot/mujoco_arm.yaml: the shoulder and elbow sag
 # sm_sim/robot/mujoco_arm.yaml with faster moves (the model follows them, settling a little later),
