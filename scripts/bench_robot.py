@@ -19,7 +19,14 @@ camera at 30 Hz, with the peak of the bytes it buffers (the bridge's sensation m
 command every 1 s by this script; reports the bridge's resident memory (VmRSS, its peak VmHWM)
 and CPU share over the run, and the samples it paired.
 
-``python scripts/bench_robot.py [--transitions N] [--quick] [--core] [--camera]``; prints one table.
+``--offline``: offline pairing (``sm-replay --robot``'s core, streamed) of a session bag written by
+an independent writer (rosbags): joint states at 500 Hz, scans and tip positions at 200 Hz, a command
+every 0.25 s; against the baseline of rosbags reading and deserializing the same messages. Each side
+runs in its own process, which reports its CPU seconds and peak memory. ``--offline-camera`` does the
+same with a 640x480 RGB camera at 30 Hz in place of the scan (about 1 GB at the default length).
+
+``python scripts/bench_robot.py [--transitions N] [--quick] [--core] [--camera S] [--offline N] [--offline-camera N]``;
+prints one table.
 """
 from __future__ import annotations
 
@@ -276,6 +283,131 @@ def camera_benchmark(seconds: float, tmp: Path) -> dict:
             "hwm_mb": peak, "cpu_share": (cpu - cpu0) / wall, "commands": commands, "final": ok[-1] if ok else ""}
 
 
+OFFLINE_CONFIG = {
+    "name": "session", "joints": {"names": ["j1", "j2", "j3"], "low": [-1.0] * 3, "high": [1.0] * 3,
+                                  "max_velocity": 100.0},
+    "command": {"topic": "/arm_controller/joint_trajectory", "type": "trajectory", "time_from_start": 0.15},
+    "sensation": {"topic": "/scan", "type": "LaserScan", "size": 10},
+    "settle": {"position_tolerance": 0.01, "velocity_threshold": 0.05, "settle_time": 0.05, "timeout": 1.0,
+               "sensation_timeout": 0.5},
+    "ground_truth": {"topic": "/tip_position", "held_out": 100}}
+
+
+def write_offline_session(path: Path, commands: int, camera: bool) -> dict:
+    """A robot session as a rosbag2 MCAP folder written by rosbags (not our recorder): a command
+    every 0.25 s, smooth 0.15 s moves, position-only joint states at 500 Hz with an extra joint
+    and encoder noise, scans (or 640x480 RGB images at 30 Hz) and tip positions at 200 Hz, the
+    sensor stamped by its own clock 2 ms late."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    T = ts.types
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    hdr = lambda ns, frame="": Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame)  # noqa: E731
+    names = ["j1", "j2", "j3"]
+    rng = np.random.default_rng(0)
+    s_rate = 30.0 if camera else 200.0
+    end = commands * 250_000_000
+    events = [(t, 0) for t in range(2_000_000, end, 2_000_000)]
+    events += [(t, 1) for t in range(int(1e9 / s_rate), end, int(1e9 / s_rate))]
+    events += [(t, 2) for t in range(0, end, 250_000_000)]
+    events.sort()
+    frame = np.zeros(480 * 640 * 3, np.uint8)
+    start = target = np.zeros(3)
+    t_cmd, counts, nbytes = 0, {}, 0
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {
+            "cmd": w.add_connection(OFFLINE_CONFIG["command"]["topic"], "trajectory_msgs/msg/JointTrajectory", typestore=ts),
+            "js": w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=ts),
+            "s": w.add_connection("/image" if camera else "/scan",
+                                  "sensor_msgs/msg/Image" if camera else "sensor_msgs/msg/LaserScan", typestore=ts),
+            "tip": w.add_connection("/tip_position", "geometry_msgs/msg/PointStamped", typestore=ts)}
+
+        def write(key: str, ns: int, msg, type_name: str) -> None:
+            nonlocal nbytes
+            raw = ts.serialize_cdr(msg, type_name)
+            nbytes += len(raw)
+            counts[key] = counts.get(key, 0) + 1
+            w.write(conns[key], ns, raw)
+        for t, kind in events:
+            a = min(1.0, (t - t_cmd) / 150e6)
+            pos = start + a ** 3 * (10 - 15 * a + 6 * a * a) * (target - start)
+            if kind == 2:
+                start, target, t_cmd = pos, rng.uniform(-0.9, 0.9, 3), t
+                write("cmd", t, T["trajectory_msgs/msg/JointTrajectory"](header=hdr(0), joint_names=names, points=[
+                    T["trajectory_msgs/msg/JointTrajectoryPoint"](
+                        positions=target.copy(), velocities=np.zeros(3), accelerations=np.zeros(3), effort=np.zeros(0),
+                        time_from_start=T["builtin_interfaces/msg/Duration"](sec=0, nanosec=150_000_000))]),
+                      "trajectory_msgs/msg/JointTrajectory")
+            elif kind == 0:
+                q = pos + rng.normal(0, 2e-4, 3)
+                write("js", t + 300_000, T["sensor_msgs/msg/JointState"](
+                    header=hdr(t), name=["j3", "gripper", "j1", "j2"], position=np.array([q[2], 0.0, q[0], q[1]]),
+                    velocity=np.full(4, np.nan), effort=np.zeros(0)), "sensor_msgs/msg/JointState")
+            else:
+                if camera:
+                    msg = T["sensor_msgs/msg/Image"](header=hdr(t - 2_000_000, "camera"), height=480, width=640,
+                                                     encoding="rgb8", is_bigendian=0, step=640 * 3, data=frame)
+                    write("s", t + 1_000_000, msg, "sensor_msgs/msg/Image")
+                else:
+                    msg = T["sensor_msgs/msg/LaserScan"](
+                        header=hdr(t - 2_000_000, "laser"), angle_min=0.0, angle_max=5.65, angle_increment=0.628,
+                        time_increment=0.0, scan_time=0.005, range_min=0.0, range_max=20.0,
+                        ranges=(1.0 + pos.sum() + np.arange(10)).astype(np.float32), intensities=np.zeros(0, np.float32))
+                    write("s", t + 1_000_000, msg, "sensor_msgs/msg/LaserScan")
+                write("tip", t + 400_000, T["geometry_msgs/msg/PointStamped"](
+                    header=hdr(t, "base"), point=T["geometry_msgs/msg/Point"](x=float(pos[0]), y=float(pos[1]), z=0.0)),
+                    "geometry_msgs/msg/PointStamped")
+    return {"messages": sum(counts.values()), "by_topic": counts, "payload_mb": nbytes / 2**20}
+
+
+_ROSBAGS_READ = """
+import json, resource, sys, time
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+ts = get_typestore(Stores.ROS2_JAZZY)
+c0 = time.process_time(); n = 0
+with Reader(sys.argv[1]) as r:
+    for conn, _, raw in r.messages():
+        ts.deserialize_cdr(raw, conn.msgtype); n += 1
+print(json.dumps({"cpu_s": time.process_time() - c0, "messages": n,
+                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+_OUR_PAIRING = """
+import json, resource, sys, time
+from sm_sim.nodes.robot_bag import pair_robot_bags
+from sm_sim.robot import robot_config_from_dict
+cfg = robot_config_from_dict(json.loads(sys.argv[2]))
+c0 = time.process_time()
+out = pair_robot_bags([sys.argv[1]], cfg)
+print(json.dumps({"cpu_s": time.process_time() - c0, "transitions": len(out.m_t),
+                  "messages": sum(sum(r["messages"].values()) for r in out.bags), "skipped": len(out.skipped),
+                  "failed": {k: v for k, v in out.counters.items() if k.startswith("failed") and v},
+                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def offline_benchmark(commands: int, tmp: Path, camera: bool = False) -> dict:
+    """Offline pairing of an independently written session bag against rosbags' deserialize alone."""
+    bag = tmp / "session"
+    made = write_offline_session(bag, commands, camera)
+    cfg = json.loads(json.dumps(OFFLINE_CONFIG))
+    if camera:
+        cfg["sensation"] = {"topic": "/image", "type": "Image", "size": 480 * 640 * 3}
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+
+    def child(code: str, *args: str) -> dict:
+        out = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env, cwd=REPO,
+                             timeout=3600)
+        if out.returncode != 0:
+            raise SystemExit(out.stderr[-3000:])
+        return json.loads(out.stdout.strip().splitlines()[-1])
+    base = child(_ROSBAGS_READ, str(bag))
+    ours = child(_OUR_PAIRING, str(bag), json.dumps(cfg))
+    size = sum(f.stat().st_size for f in bag.glob("*.mcap"))
+    return {**made, "bag_mb": size / 2**20, "rosbags": base, "ours": ours, "ratio": ours["cpu_s"] / base["cpu_s"]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--transitions", type=int, default=150)
@@ -284,7 +416,26 @@ def main(argv=None) -> int:
     ap.add_argument("--core", action="store_true", help="the pure pairing core alone (no ROS)")
     ap.add_argument("--camera", type=float, default=0.0, metavar="SECONDS",
                     help="a live bridge with a 640x480 RGB camera at 30 Hz for SECONDS: its memory and CPU")
+    ap.add_argument("--offline", type=int, default=0, metavar="COMMANDS",
+                    help="offline pairing of a COMMANDS-command session bag against rosbags' deserialize")
+    ap.add_argument("--offline-camera", type=int, default=0, metavar="COMMANDS",
+                    help="the same with a 640x480 RGB camera at 30 Hz (about 7 MB per command)")
     args = ap.parse_args(argv)
+    if args.offline or args.offline_camera:
+        camera = bool(args.offline_camera)
+        with tempfile.TemporaryDirectory(prefix="bench_robot_") as d:
+            r = offline_benchmark(args.offline_camera or args.offline, Path(d), camera)
+        print(f"machine: {os.cpu_count()} CPU cores, load average {os.getloadavg()[0]:.1f}")
+        b, o = r["rosbags"], r["ours"]
+        print(f"bag: {r['messages']} messages {r['by_topic']}, {r['bag_mb']:.0f} MB")
+        print("| offline | CPU s | messages/s of CPU | peak memory MB | transitions |")
+        print("|---|---|---|---|---|")
+        print(f"| baseline: rosbags reads and deserializes every message | {b['cpu_s']:.2f} | "
+              f"{b['messages'] / b['cpu_s']:.0f} | {b['peak_mb']:.0f} | - |")
+        print(f"| sm-replay --robot's pairing, streamed | {o['cpu_s']:.2f} | {o['messages'] / o['cpu_s']:.0f} | "
+              f"{o['peak_mb']:.0f} | {o['transitions']} (skipped {o['skipped']}, {o['failed']}) |")
+        print(f"ratio (ours / rosbags): {r['ratio']:.2f}")
+        return 0
     if args.camera:
         with tempfile.TemporaryDirectory(prefix="bench_robot_") as d:
             r = camera_benchmark(args.camera, Path(d))

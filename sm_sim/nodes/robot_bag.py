@@ -19,7 +19,7 @@ from typing import Any, Iterable, Optional
 
 import numpy as np
 
-from sm_msgs_py import codecs
+from sm_msgs_py import cdr, codecs
 from sm_msgs_py.bag import BagDamagedWarning, BagReader, bag_files, deserialize
 from sm_msgs_py.errors import ContractError
 
@@ -124,7 +124,7 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
         index = counts[m.topic]
         counts[m.topic] += 1
         try:
-            _feed(pairer, cfg, m.topic, deserialize(m.message, want[m.topic]), m.log_time_ns)
+            _feed(pairer, cfg, m.topic, _decode(m.message, want[m.topic]), m.log_time_ns)
         except ContractError as exc:
             skipped.append({"bag": str(path), "topic": m.topic, "index": index, "log_time_ns": m.log_time_ns,
                             "field": exc.field, "reason": str(exc)})
@@ -146,6 +146,16 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
     while heap:
         feed(heapq.heappop(heap)[2])
     reports.append({"path": str(path), "messages": counts, "damaged": reader.damaged, "error": reader.error})
+
+
+def _decode(raw: bytes, type_name: str) -> Any:
+    """Joint states, scans, images and points straight from their bytes (what rclpy's deserializer
+    would build is most of the CPU of a bag); anything else through rclpy."""
+    try:
+        values = cdr.read(raw, type_name)
+    except ValueError as exc:
+        raise ContractError("cdr", f"{len(raw)} bytes", f"not a {type_name}: {exc}") from None
+    return deserialize(raw, type_name) if values is None else values
 
 
 def _feed(pairer: Pairer, cfg: RobotConfig, topic: str, msg: Any, log_time: int) -> None:

@@ -314,6 +314,8 @@ class Pairer:
         self._jpos = np.zeros(n)
         self._jvel = np.full(n, np.nan)
         self._pending: collections.deque = collections.deque()   # incomplete split messages: [stamp, missing]
+        self._maps: dict = {}               # joint names as a driver sends them -> where ours are
+        self._expired = 0                   # pending split messages the current one found hopeless
         self._sens: collections.deque[_Stamped] = collections.deque()
         self._sens_bytes = 0
         self._gt: collections.deque[_Stamped] = collections.deque(maxlen=SENSATION_BUFFER)
@@ -419,24 +421,25 @@ class Pairer:
         split over several messages. Returns the reason of a rejection it counted, or None."""
         self._clock(arrival_ns)
         self.joint_states += 1
-        before = sum(self.rejected.values())
         stamp = self.now_ns if self.cfg.joint_stamp_source == "arrival" else int(stamp_ns)
-        reason = self._joint_state(list(names), positions, velocities, stamp, int(stamp_ns))
+        self._expired = 0
+        reason = self._joint_state(names, positions, velocities, stamp, int(stamp_ns))
         if reason is not None:
             self.rejected[reason] += 1
             if self._phase == "moving" and reason in ("joint_missing", "invalid_joint_state", "zero_stamp"):
                 self._last_issue = reason
-        elif sum(self.rejected.values()) > before:
+        elif self._expired:
             reason = "joint_missing"     # an older split message that was never completed
         self.tick(self.now_ns)
         return reason
 
-    def _expire_pending(self, stamp: int, present: set) -> None:
+    def _expire_pending(self, stamp: int, present: frozenset) -> None:
         """Split messages: complete the pending ones this message fills in, count the hopeless."""
         keep = collections.deque()
         for item in self._pending:
             if stamp - item[0] > self.bound_ns:
                 self.rejected["joint_missing"] += 1
+                self._expired += 1
                 if self._phase == "moving":
                     self._last_issue = "joint_missing"
                 continue
@@ -445,27 +448,41 @@ class Pairer:
                 keep.append(item)
         self._pending = keep
 
-    def _joint_state(self, names: list, positions, velocities, stamp: int, header_stamp: int) -> Optional[str]:
+    def _joint_map(self, names: Sequence[str]) -> tuple:
+        """(configured joints present, their places in the message, their names): drivers send the
+        same names every time, so the lookup is made once per distinct list."""
+        key = tuple(names)
+        hit = self._maps.get(key)
+        if hit is None:
+            index = {nm: i for i, nm in enumerate(key)}
+            present = np.array([j for j, nm in enumerate(self.names) if nm in index], dtype=np.intp)
+            src = np.array([index[self.names[j]] for j in present], dtype=np.intp)
+            hit = (present, src, frozenset(self.names[j] for j in present), len(key))
+            if len(self._maps) < 64:      # a bounded cache: a driver that renames joints each time still works
+                self._maps[key] = hit
+        return hit
+
+    def _joint_state(self, names: Sequence[str], positions, velocities, stamp: int,
+                     header_stamp: int) -> Optional[str]:
         pos_all = np.asarray(positions, dtype=np.float64).reshape(-1)
-        if len(names) != pos_all.size:
+        present, src, present_names, n_names = self._joint_map(names)
+        if n_names != pos_all.size:
             return "invalid_joint_state"
-        if self.cfg.joint_stamp_source == "header" and header_stamp == 0:
+        if header_stamp == 0 and self.cfg.joint_stamp_source == "header":
             return "zero_stamp"
-        index = {nm: i for i, nm in enumerate(names)}
-        present = [j for j, nm in enumerate(self.names) if nm in index]
-        if not present:
+        if not present.size:
             return "joint_missing"
-        src = [index[self.names[j]] for j in present]
         pos = pos_all[src]
-        if not np.all(np.isfinite(pos)):
+        if not np.isfinite(pos).all():
             return "invalid_joint_state"
-        if np.any(self._jstamp[present] > stamp):
+        if (self._jstamp[present] > stamp).any():
             return "stamp_backwards"
         vel_all = np.asarray(velocities, dtype=np.float64).reshape(-1)
-        vel = vel_all[src] if vel_all.size == pos_all.size else np.full(len(present), np.nan)
+        vel = vel_all[src] if vel_all.size == pos_all.size else np.full(present.size, np.nan)
         self.latency["joint_states"].add(self.now_ns, stamp)
         self._check_drift("joint_states")
-        self._expire_pending(stamp, {self.names[j] for j in present})
+        if self._pending:
+            self._expire_pending(stamp, present_names)
         self._jstamp[present] = stamp
         self._jpos[present] = pos
         self._jvel[present] = vel                  # non-finite: no velocity for that joint
