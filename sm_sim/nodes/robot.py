@@ -78,16 +78,18 @@ class RobotBridgeNode(SmNode):
             self.pub_probe_m.publish(codecs.encode_matrix(cfg.probe_grid(), "probe", "motor"))
 
         raw = topics.RAW_SUBSCRIPTION_QOS
+        self.sensation_type = robot_io.sensation_type_name(cfg)
         if cfg.segmentation == "command":   # stillness: the arm's rests make the samples, commands are not read
             self.create_subscription(robot_io.command_class(cfg.command_type), cfg.command_topic,
                                      self.guarded(cfg.command_topic, self.on_command), topics.COMMAND_QOS)
+        # the arm's streams arrive serialized and are read straight from their bytes (robot_io.decode_raw)
         self.create_subscription(JointState, cfg.joint_state_topic,
-                                 self.guarded(cfg.joint_state_topic, self.on_joint_state), raw)
+                                 self.guarded(cfg.joint_state_topic, self.on_joint_state), raw, raw=True)
         self.create_subscription(robot_io.sensation_class(cfg.sensation_type), cfg.sensation_topic,
-                                 self.guarded(cfg.sensation_topic, self.on_sensation), raw)
+                                 self.guarded(cfg.sensation_topic, self.on_sensation), raw, raw=True)
         if cfg.ground_truth:
             self.create_subscription(PointStamped, cfg.ground_truth.topic,
-                                     self.guarded(cfg.ground_truth.topic, self.on_ground_truth), raw)
+                                     self.guarded(cfg.ground_truth.topic, self.on_ground_truth), raw, raw=True)
         self.create_timer(0.005, self.on_tick)
         self.create_timer(float(flush), self.flush)
         self.create_timer(0.1, lambda: self._publish_status(force=True))
@@ -121,10 +123,10 @@ class RobotBridgeNode(SmNode):
         self.pairer.command(target, self.now_ns())
         self._after()
 
-    def on_joint_state(self, msg: JointState) -> None:
+    def on_joint_state(self, msg: bytes) -> None:
         if self._stopping_since is not None:
             return
-        names, pos, vel, stamp = robot_io.joint_state_values(msg)
+        names, pos, vel, stamp = robot_io.joint_state_values(robot_io.decode_raw(msg, robot_io.JOINT_STATE_TYPE))
         reason = self.pairer.joint_state(names, pos, vel, stamp, self.now_ns())
         if reason:
             self._warn(reason, f"joint state rejected ({reason}, {self.pairer.rejected[reason]} so far): "
@@ -134,7 +136,7 @@ class RobotBridgeNode(SmNode):
     def on_sensation(self, msg) -> None:
         if self._stopping_since is not None:
             return
-        values, stamp, why = robot_io.sensation_values(msg, self.cfg)
+        values, stamp, why = robot_io.sensation_values(robot_io.decode_raw(msg, self.sensation_type), self.cfg)
         if self._silent:
             self._silent = False
             self.get_logger().info(f"sensation on {self.cfg.sensation_topic} is back")
@@ -144,10 +146,10 @@ class RobotBridgeNode(SmNode):
                                f"{why or 'stamp ' + str(stamp)}")
         self._after()
 
-    def on_ground_truth(self, msg: PointStamped) -> None:
+    def on_ground_truth(self, msg: bytes) -> None:
         if self._stopping_since is not None:
             return
-        point, stamp = robot_io.point_values(msg)
+        point, stamp = robot_io.point_values(robot_io.decode_raw(msg, robot_io.POINT_TYPE))
         self.pairer.ground_truth(point, stamp, self.now_ns())
         self._after()
 

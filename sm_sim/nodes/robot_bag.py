@@ -19,16 +19,14 @@ from typing import Any, Iterable, Optional
 
 import numpy as np
 
-from sm_msgs_py import cdr, codecs
-from sm_msgs_py.bag import BagDamagedWarning, BagReader, bag_files, deserialize
+from sm_msgs_py import codecs
+from sm_msgs_py.bag import BagDamagedWarning, BagReader, bag_files
 from sm_msgs_py.errors import ContractError
 
 from sm_sim.nodes import robot_io
 from sm_sim.robot import HeldOut, Pairer, RobotConfig
 
-JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 REORDER_NS = 2_000_000_000   # log-time window within which a bag's messages are put back in order
-POINT_TYPE = "geometry_msgs/msg/PointStamped"
 
 
 class RobotBagError(ValueError):
@@ -50,11 +48,11 @@ class RobotBagContents:
 
 
 def _types(cfg: RobotConfig) -> dict[str, str]:
-    want = {cfg.joint_state_topic: JOINT_STATE_TYPE, cfg.sensation_topic: f"sensor_msgs/msg/{cfg.sensation_type}"}
+    want = {cfg.joint_state_topic: robot_io.JOINT_STATE_TYPE, cfg.sensation_topic: robot_io.sensation_type_name(cfg)}
     if cfg.segmentation == "command":   # stillness: the rests make the samples, a command topic is not read
         want[cfg.command_topic] = robot_io.COMMAND_TYPE_NAMES[cfg.command_type]
     if cfg.ground_truth:
-        want[cfg.ground_truth.topic] = POINT_TYPE
+        want[cfg.ground_truth.topic] = robot_io.POINT_TYPE
     return want
 
 
@@ -124,7 +122,7 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
         index = counts[m.topic]
         counts[m.topic] += 1
         try:
-            _feed(pairer, cfg, m.topic, _decode(m.message, want[m.topic]), m.log_time_ns)
+            _feed(pairer, cfg, m.topic, robot_io.decode_raw(m.message, want[m.topic]), m.log_time_ns)
         except ContractError as exc:
             skipped.append({"bag": str(path), "topic": m.topic, "index": index, "log_time_ns": m.log_time_ns,
                             "field": exc.field, "reason": str(exc)})
@@ -146,16 +144,6 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
     while heap:
         feed(heapq.heappop(heap)[2])
     reports.append({"path": str(path), "messages": counts, "damaged": reader.damaged, "error": reader.error})
-
-
-def _decode(raw: bytes, type_name: str) -> Any:
-    """Joint states, scans, images and points straight from their bytes (what rclpy's deserializer
-    would build is most of the CPU of a bag); anything else through rclpy."""
-    try:
-        values = cdr.read(raw, type_name)
-    except ValueError as exc:
-        raise ContractError("cdr", f"{len(raw)} bytes", f"not a {type_name}: {exc}") from None
-    return deserialize(raw, type_name) if values is None else values
 
 
 def _feed(pairer: Pairer, cfg: RobotConfig, topic: str, msg: Any, log_time: int) -> None:

@@ -17,6 +17,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from sm_msgs_py import cdr, codecs, topics
+from sm_msgs_py.bag import deserialize
 from sm_msgs_py.codecs import stamp_from_ns, stamp_to_ns
 from sm_msgs_py.errors import ContractError
 
@@ -25,6 +26,25 @@ from sm_sim.robot import RawImage, RobotConfig, clean_ranges
 COMMAND_CLASSES = {"trajectory": JointTrajectory, "forward": Float64MultiArray}
 COMMAND_TYPE_NAMES = {"trajectory": "trajectory_msgs/msg/JointTrajectory", "forward": "std_msgs/msg/Float64MultiArray"}
 SENSATION_CLASSES = {"LaserScan": LaserScan, "Image": Image}
+
+
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+POINT_TYPE = "geometry_msgs/msg/PointStamped"
+
+
+def sensation_type_name(cfg: RobotConfig) -> str:
+    return f"sensor_msgs/msg/{cfg.sensation_type}"
+
+
+def decode_raw(raw: bytes, type_name: str) -> Any:
+    """A serialized message as the bridge reads it: joint states, scans, images and points straight
+    from their CDR bytes (:func:`cdr.read`; what rclpy's deserializer builds per message is most of
+    the bridge's CPU at a Franka's 1 kHz), anything else through rclpy. ContractError if it does not parse."""
+    try:
+        values = cdr.read(raw, type_name)
+    except ValueError as exc:
+        raise ContractError("cdr", f"{len(raw)} bytes", f"not a {type_name}: {exc}") from None
+    return deserialize(raw, type_name) if values is None else values
 
 
 def command_class(command_type: str) -> type:
