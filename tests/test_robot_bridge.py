@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState, LaserScan
 from std_msgs.msg import Float32MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
-from sm_msgs_py import codecs, topics
+from sm_msgs_py import cdr, codecs, topics
 from sm_sim.nodes import robot_io
 from proc_util import reap, start, wait_for
 
@@ -134,8 +134,11 @@ def test_bad_input_is_counted_and_good_pairs_survive(bridge):
     # the wrong size is the first reading after settling: that half fails (the next is not taken)
     arm.sample([-0.5, 0.5], before=[lambda: arm.joint_state([math.nan, 0.5])])
     arm.sample([0.6, -0.6], scan=np.ones(5, np.float32))
-    # pair 3: a joint state stamped back in time is rejected and changes nothing
-    arm.sample([-0.1, -0.2], before=[lambda: arm.joint_state([0.9, 0.9], stamp=arm.t - 10**9)])
+    # pair 3: a joint state stamped back in time is rejected and changes nothing; so is a payload
+    # cut short (the bridge reads the bytes itself: counted, named, not lost inside Fast DDS)
+    cut = cdr.serialize(robot_io.encode_joint_state(NAMES, [0.9, 0.9], [0.0, 0.0], arm.t))[:30]
+    arm.sample([-0.1, -0.2], before=[lambda: arm.joint_state([0.9, 0.9], stamp=arm.t - 10**9),
+                                     lambda: arm.js.publish(cut)])
     arm.sample([-0.3, 0.7]); good.append(([-0.1, -0.2], [-0.3, 0.7]))
     # pair 4: the sensor goes silent (warning, sensation_missing), then comes back
     arm.sample([0.0, 0.9], silent=True)
@@ -160,6 +163,8 @@ def test_bad_input_is_counted_and_good_pairs_survive(bridge):
     log = (tmp / "robot.log").read_text()
     assert "no sensation on /arm/scan for" in log and "sensation on /arm/scan is back" in log
     assert "joint_missing" in log and "sensation of 5 values: the config says sensation.size=3" in log
+    assert "rejected a message on /arm/joint_states" in log and "bytes': not a sensor_msgs/msg/JointState" in log
+    assert s["rejected"] >= 1, s
     # the world description and the regular probe grid inside the limits (no ground truth)
     assert arm.world.joint_names == tuple(NAMES) and arm.world.parameters["ground_truth"] is False
     np.testing.assert_allclose(arm.probe, [[-0.5, -0.5], [-0.5, 0.5], [0.5, -0.5], [0.5, 0.5]])
