@@ -8,6 +8,7 @@ from hypothesis import given, settings, strategies as st
 from sm_sim.robot import (Pairer, RawImage, RobotConfigError, SAMPLE_FAILURES, clean_ranges, image_sensation,
                           robot_config_from_dict)
 from sm_sim.robot.fake_arm import ArmMotion, SceneSchedule
+from sm_sim.robot.pairing import FINISHED_KEPT
 from sm_sim import make_world
 
 MS = 1_000_000
@@ -77,6 +78,20 @@ def test_pairs_commands_2k_2k1_with_sensations_after_settling():
     assert p.samples_done == p.commands == 4
 
 
+def test_a_reader_that_never_takes_the_finished_samples_keeps_only_the_last_few():
+    """The offline pairing never read ``finished``: each sample's sensation stayed alive, 3.7 MB
+    per 640x480 frame, so pairing a 1 GB camera bag peaked at 862 MB (now bounded)."""
+    p = Pairer(config())
+    s = Stream(p)
+    rng = np.random.default_rng(0)
+    for _ in range(3 * FINISHED_KEPT):
+        s.command(rng.uniform(-0.9, 0.9, 2))
+        p.warnings.append("a drift warning nobody reads")
+    assert p.samples_done == 3 * FINISHED_KEPT and p.samples_ok > FINISHED_KEPT
+    assert len(p.finished) == len(p.warnings) == FINISHED_KEPT
+    assert p.finished[-1].index == 3 * FINISHED_KEPT - 1          # the newest are the ones kept
+
+
 def test_sensation_stamped_before_settling_is_never_taken_even_if_it_arrives_later():
     p = Pairer(config())
     p.command([0.5, 0.5], 0)
@@ -97,7 +112,7 @@ def test_settle_needs_the_hold_time_and_low_velocity():
     # within tolerance but moving fast (reported velocity): not settled
     for ms in range(1, 30):
         p.joint_state(NAMES, [0.005, 0.0], [1.0, 0.0], ms * MS, ms * MS)
-    assert p.finished == [] and p.busy
+    assert not p.finished and p.busy
     # still: the hold starts at 30 ms, settles at 40 ms, no earlier
     for ms in range(30, 40):
         p.joint_state(NAMES, [0.005, 0.0], [0.0, 0.0], ms * MS, ms * MS)

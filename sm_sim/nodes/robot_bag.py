@@ -27,6 +27,7 @@ from sm_sim.nodes import robot_io
 from sm_sim.robot import HeldOut, Pairer, RobotConfig
 
 REORDER_NS = 2_000_000_000   # log-time window within which a bag's messages are put back in order
+REORDER_BYTES = 32 * 2**20    # ... and the most payload that window holds (2 s of a 640x480 camera is 55 MB)
 
 
 class RobotBagError(ValueError):
@@ -69,6 +70,7 @@ def pair_robot_bags(bag_paths: Iterable, cfg: RobotConfig) -> RobotBagContents:
     reports: list[dict] = []
 
     def take(pairer: Pairer) -> None:
+        pairer.finished.clear()        # the failures are in the counters; a sample's sensation is not kept
         for t in pairer.pop_transitions():
             if held is not None:
                 if t.p_t is None or t.p_t1 is None:
@@ -129,9 +131,10 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
         take(pairer)
 
     # streamed: a writer stores messages nearly in log-time order, so a reorder window of
-    # REORDER_NS of log time puts them in arrival order without holding the bag in memory
+    # REORDER_NS of log time (at most REORDER_BYTES of payload) puts them in arrival order
+    # without holding the bag in memory
     heap: list = []
-    seq = 0
+    seq = held = 0
     newest = None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BagDamagedWarning)
@@ -139,8 +142,11 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
             newest = m.log_time_ns if newest is None else max(newest, m.log_time_ns)
             heapq.heappush(heap, (m.log_time_ns, seq, m))   # seq: equal times keep file order
             seq += 1
-            while heap and heap[0][0] < newest - REORDER_NS:
-                feed(heapq.heappop(heap)[2])
+            held += len(m.message)
+            while heap and (heap[0][0] < newest - REORDER_NS or held > REORDER_BYTES):
+                first = heapq.heappop(heap)[2]
+                held -= len(first.message)
+                feed(first)
     while heap:
         feed(heapq.heappop(heap)[2])
     reports.append({"path": str(path), "messages": counts, "damaged": reader.damaged, "error": reader.error})

@@ -67,6 +67,7 @@ SENSATION_BUFFER = 512
 # A clock offset persists, a backlog (a starved process reading a reliable stream late) passes:
 # the minimum latency over 10 s sees through a backlog of a few seconds.
 LATENCY_WINDOW_NS = 10_000_000_000
+FINISHED_KEPT = 64          # finished samples kept for the bridge's log until it takes them
 # What to do about a run whose samples all fail, by the reason (see :meth:`Pairer.diagnosis`).
 FIXES = {
     "timeout": "the arm never settled within settle.timeout: check that the controller moves on the command "
@@ -298,7 +299,7 @@ class Pairer:
         self.recent_failures: Counter[str] = Counter()   # their reasons
         self.last_failure: Optional[Sample] = None
         self.last_sensation_arrival_ns: Optional[int] = None
-        self.warnings: list[str] = []      # for the bridge's log (taken and cleared by it)
+        self.warnings: collections.deque[str] = collections.deque(maxlen=FINISHED_KEPT)  # for the bridge's log
         self.latency = {"joint_states": LatencyWatch(), "sensation": LatencyWatch(), "ground_truth": LatencyWatch()}
         self.pose: Optional[np.ndarray] = None       # the latest merged joint positions (config order)
         self._sample: Optional[Sample] = None
@@ -323,7 +324,9 @@ class Pairer:
         self._gt_stamp: Optional[int] = None
         self._first_half: Optional[Sample] = None
         self._out: list[PairedTransition] = []
-        self.finished: list[Sample] = []   # samples finished since the last pop (for logging)
+        # samples finished since the reader last cleared it (for logging); bounded, so a reader that
+        # never clears it (the offline pairing) does not keep every sample's sensation alive
+        self.finished: collections.deque[Sample] = collections.deque(maxlen=FINISHED_KEPT)
         # segmentation: stillness: the rest tracker (runs beside the sample that waits for its sensation)
         self._anchor: Optional[np.ndarray] = None    # the pose the hold window is measured from
         self._resting = False              # the current hold was taken as a rest, and the arm is still there
