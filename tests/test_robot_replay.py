@@ -245,3 +245,21 @@ def test_sm_play_clock_publishes_the_bags_log_times(session, tmp_path):
     assert proc.returncode == 0, (tmp_path / "play.log").read_text()
     assert len(seen) > 100 and seen == sorted(seen)
     assert 10**9 <= seen[0] and seen[-1] <= 10**9 + 2 * PAIRS * 150_000_000 + 10**9   # the bag's log times
+
+
+def test_offline_pairing_benchmark_runs_both_sides_and_pairs_its_bag(capsys):
+    """scripts/bench_robot.py --offline, small: rosbags' baseline and our streamed pairing each in
+    their own process, on a bag rosbags wrote; every command pair past the held-out set is paired."""
+    import sys
+    from proc_util import REPO
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        import bench_robot
+        assert bench_robot.main(["--offline", "140"]) == 0
+    finally:
+        sys.path.remove(str(REPO / "scripts"))
+    out = capsys.readouterr().out
+    assert "| baseline: rosbags reads and deserializes every message |" in out
+    line = next(x for x in out.splitlines() if x.startswith("| sm-replay --robot's pairing"))
+    assert line.rstrip().endswith("| 20 (skipped 0, {}) |"), line      # 70 pairs, the first 50 held out (100 states)
+    assert "ratio (ours / rosbags):" in out
