@@ -402,11 +402,25 @@ class SmNode(Node):
         """Release resources before shutdown (threads, files, a last partial batch); subclasses
         extend. Runs while the context is still valid, so it may publish."""
 
+    def _await_diagnostics_reader(self, timeout: float) -> None:
+        """A node its launcher started (``SM_PARENT_PID``) that stops in its first moments may not
+        be matched yet with the launcher's /diagnostics reader, and its final counters were then
+        lost (the bridge's summary section once came out empty so). Wait for a reader, at most
+        ``timeout``; discovery runs in the middleware's own threads, nothing needs to spin."""
+        if not os.environ.get(ros_env.PARENT_PID_VAR, "").isdigit() or self._diag_pub.get_subscription_count():
+            return
+        self.get_logger().info(f"final counters: waiting up to {timeout:g} s for a /diagnostics reader")
+        deadline = time.monotonic() + timeout
+        while not self._diag_pub.get_subscription_count() and time.monotonic() < deadline:
+            time.sleep(0.02)
+
     def shutdown(self, ack_timeout: float = 3.0) -> None:
-        """close(), then the final counters; wait until every matched reader acknowledged."""
+        """close(), then the final counters (once a launcher's reader can hear them); wait until
+        every matched reader acknowledged."""
         try:
             self.close()
         finally:
+            self._await_diagnostics_reader(ack_timeout)
             self.publish_diagnostics(final=True)
             deadline = time.monotonic() + ack_timeout
             for pub in self._counted:
