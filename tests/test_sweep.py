@@ -47,6 +47,14 @@ def test_quick_mode_runs_every_case_and_writes_results(quick_run):
     for name in CASES:
         assert f"| {name} |" in md
     assert "≈ 0.014" in md and "Machine:" in md and "Missing" not in md
+    assert "(1 torch thread(s) per part)" in md
+    before = torch.get_num_threads()
+    try:    # the header says what the parts recorded, not this process's setting (it said 2 in the default run)
+        torch.set_num_threads(2)
+        again = rp.results_markdown([rp.schedule("quick")[n] for n in CASES], results, "quick")
+        assert "(1 torch thread(s) per part)" in again
+    finally:
+        torch.set_num_threads(before)
     assert re.search(r"^Wall time of the run: \d+h\d\dm ", md, re.M), md
     # Two trials per regime cannot reach p < 0.01 (the exact one-sided U test's smallest p is 1/6).
     verdict_rows = [line for line in md.splitlines() if "Q_p(MM" in line]

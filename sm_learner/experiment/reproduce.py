@@ -342,9 +342,13 @@ def _ms(v, fmt=".4f") -> str:
 
 def results_markdown(cases: list[Case], results: dict[str, dict], mode: str, alpha: float = 0.01,
                      wall_s: float | None = None) -> str:
+    # the threads each part trained with, as its result recorded (parts run in their own processes)
+    threads = sorted({int(r["torch_threads"]) for r in results.values() if r.get("torch_threads")})
+    threads_text = (f"{'/'.join(map(str, threads))} torch thread(s) per part" if threads
+                    else f"{torch.get_num_threads()} torch thread(s)")
     lines = [f"# Reproduction results ({mode} schedule)", "",
              f"Machine: {platform.node() or '?'}, {platform.platform()}, {os.cpu_count()} CPU core(s) visible, "
-             f"torch {torch.__version__} ({torch.get_num_threads()} thread(s)), device "
+             f"torch {torch.__version__} ({threads_text}), device "
              f"{next(iter(results.values()))['device'] if results else '?'}. "
              "The machine is shared: wall times include other users' load.", "",
              "Mean ± std over trials (every random parameter redrawn per trial). Q_p and Q_h: the paper's "
