@@ -93,9 +93,15 @@ def test_mujoco_arm_node_moves_settles_and_reads(tmp_path):
         n_scene = len(got["scene"])
         fwd.publish(Float64MultiArray(data=array.array("d", [0.3, 0.3, -0.6, 0.4])))
         peak = []
-        spin(node, lambda: peak.append(got["js"][-1].position[0]) or False, 1.5)
-        assert min(peak) < 0.3 - 0.01                                        # past 0.3 on the way down from 0.8
-        assert abs(got["js"][-1].position[0] - 0.3) < 0.01
+
+        def stepped_and_still() -> bool:
+            """Past 0.3 on the way down from 0.8, then still near 0.3 (an observable end: the
+            simulation falls behind wall time on a busy machine, so no fixed time is enough)."""
+            peak.append(got["js"][-1].position[0])
+            tail = peak[-20:]
+            return (min(peak) < 0.3 - 0.01 and len(tail) == 20 and max(tail) - min(tail) < 2e-3
+                    and abs(tail[-1] - 0.3) < 0.01)
+        assert spin(node, stepped_and_still, 20), (min(peak), peak[-20:])
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
