@@ -25,4 +25,16 @@
       <useBuiltinTransports>false</useBuiltinTransports>
     </rtps>
   </participant>
+  <!-- A reliable writer learns that its readers have a sample from their ACKNACKs, which answer
+       its heartbeats: every 3 s by default. A node's final counters waited that long for their
+       acknowledgement at every stop (3.5 s of a small launcher run's 18 s); 200 ms costs a few
+       small loopback packets per writer and second. -->
+  <data_writer profile_name="sm_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod>
+        <sec>0</sec>
+        <nanosec>200000000</nanosec>
+      </heartbeatPeriod>
+    </times>
+  </data_writer>
 </profiles>

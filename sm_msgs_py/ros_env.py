@@ -10,7 +10,8 @@ Every entry point calls :func:`configure` before ``rclpy.init``; launchers and t
   :func:`ros_library_path` computes the same list for callers that build an environment.
 * Discovery: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the user opens it up with
   ``SM_DISCOVERY=SUBNET`` (or sets ``ROS_AUTOMATIC_DISCOVERY_RANGE`` explicitly). While it is
-  LOCALHOST a Fast DDS profile restricts every socket to 127.0.0.1 and shared memory.
+  LOCALHOST a Fast DDS profile restricts every socket to 127.0.0.1 and shared memory (and
+  sets a 200 ms writer heartbeat).
 * Domains: :func:`claim_domain_id` takes a free ROS_DOMAIN_ID under a lock file, so two runs
   on one machine never see each other.
 * Parent binding: a launcher starts its nodes with ``SM_PARENT_PID`` in their environment and

@@ -814,7 +814,9 @@ def main(argv: list[str] | None = None) -> int:
             if args.timeout and now - t0 > args.timeout:
                 status = "timeout"
                 break
-        if status == "completed":  # the nodes' 1 Hz counters: take a fresh set before stopping
+        # a remote node's 1 Hz counters: take a fresh set before stopping (this launcher's own nodes
+        # send their final counters as they stop, and those are awaited below)
+        if status == "completed" and config["remote_nodes"]:
             t_end = time.monotonic() + 1.5
             while time.monotonic() < t_end:
                 rclpy.spin_once(observer, timeout_sec=0.05)
