@@ -49,7 +49,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.publisher import Publisher  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
-from . import codecs, topics  # noqa: E402
+from . import codecs, graph, topics  # noqa: E402
 from .errors import ContractError  # noqa: E402
 from .reliability import SequenceTracker, topic_key  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -402,16 +402,25 @@ class SmNode(Node):
         """Release resources before shutdown (threads, files, a last partial batch); subclasses
         extend. Runs while the context is still valid, so it may publish."""
 
+    def _launcher_hears(self) -> bool:
+        """The launcher's reader is among the graph's /diagnostics subscriptions, and this node's
+        writer is matched with every one of them (another reader, e.g. the recorder's, may match
+        first: a count of one is not the launcher)."""
+        infos = self.get_subscriptions_info_by_topic(self._diag_pub.topic_name)
+        return (any(i.node_name == graph.LAUNCHER for i in infos)
+                and self._diag_pub.get_subscription_count() >= len(infos))
+
     def _await_diagnostics_reader(self, timeout: float) -> None:
         """A node its launcher started (``SM_PARENT_PID``) that stops in its first moments may not
         be matched yet with the launcher's /diagnostics reader, and its final counters were then
-        lost (the bridge's summary section once came out empty so). Wait for a reader, at most
+        lost (the bridge's summary section once came out empty so; an explorer that reached its
+        target within a second lost its command counts). Wait for the launcher, at most
         ``timeout``; discovery runs in the middleware's own threads, nothing needs to spin."""
-        if not os.environ.get(ros_env.PARENT_PID_VAR, "").isdigit() or self._diag_pub.get_subscription_count():
+        if not os.environ.get(ros_env.PARENT_PID_VAR, "").isdigit() or self._launcher_hears():
             return
-        self.get_logger().info(f"final counters: waiting up to {timeout:g} s for a /diagnostics reader")
+        self.get_logger().info(f"final counters: waiting up to {timeout:g} s for the launcher's /diagnostics reader")
         deadline = time.monotonic() + timeout
-        while not self._diag_pub.get_subscription_count() and time.monotonic() < deadline:
+        while not self._launcher_hears() and time.monotonic() < deadline:
             time.sleep(0.02)
 
     def shutdown(self, ack_timeout: float = 3.0) -> None:

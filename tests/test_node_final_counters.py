@@ -12,7 +12,7 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 
-from sm_msgs_py import codecs, ros_env, topics  # noqa: E402
+from sm_msgs_py import codecs, graph, ros_env, topics  # noqa: E402
 from proc_util import reap, start, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.integration
@@ -27,9 +27,9 @@ def test_final_counters_reach_a_reader_that_matched_only_after_the_stop(tmp_path
     try:
         assert wait_for(lambda: "simulator" in log.read_text() and "INFO" in log.read_text(), 60), log.read_text()
         proc.send_signal(signal.SIGINT)          # stopped before anyone listened to /diagnostics
-        assert wait_for(lambda: "waiting up to 3 s for a /diagnostics reader" in log.read_text(), 30), log.read_text()
+        assert wait_for(lambda: "waiting up to 3 s for the launcher's /diagnostics reader" in log.read_text(), 30), log.read_text()
         rclpy.init()
-        node = rclpy.create_node("late_reader")
+        node = rclpy.create_node(graph.LAUNCHER)          # the launcher's observer, late
         finals: list = []
 
         def on_diag(msg: DiagnosticArray) -> None:
