@@ -59,7 +59,7 @@ def _package_imports() -> dict[tuple[str, str], set[str]]:
     for pkg in PACKAGES:
         for path in sorted((ROOT / pkg).rglob("*.py")):
             parts = path.relative_to(ROOT / pkg).parts
-            layer = "nodes" if "nodes" in parts else "experiment" if "experiment" in parts else "core"
+            layer = next((name for name in ("nodes", "ros", "experiment") if name in parts), "core")
             seen = out.setdefault((pkg, layer), set())
             for node in ast.walk(ast.parse(path.read_text())):
                 names = ([a.name for a in node.names] if isinstance(node, ast.Import)

@@ -65,7 +65,7 @@ def fake_arm_command_rate(seconds: float, tmp: Path) -> float:
     from diagnostic_msgs.msg import DiagnosticArray
     from trajectory_msgs.msg import JointTrajectory
 
-    from sm_sim.nodes import robot_io
+    from sm_sim.ros import robot_io
     arm = subprocess.Popen([sys.executable, "-m", "sm_sim.nodes.fake_arm", "--ros-args", "-p", "move_time:=0.001",
                             "-p", f"joint_state_rate:={RATE}", "-p", f"scan_rate:={RATE}"],
                            env=env, stdout=open(tmp / "arm_flood.log", "wb"), stderr=subprocess.STDOUT,
@@ -216,7 +216,7 @@ def camera_benchmark(seconds: float, tmp: Path) -> dict:
     from sensor_msgs.msg import Image, JointState
     from trajectory_msgs.msg import JointTrajectory
 
-    from sm_sim.nodes import robot_io
+    from sm_sim.ros import robot_io
     cfg = tmp / "camera.yaml"
     cfg.write_text(CAMERA_CONFIG)
     bridge = subprocess.Popen([sys.executable, "-m", "sm_sim.nodes.robot", "--ros-args", "-p", f"config:={cfg}",
@@ -375,7 +375,7 @@ print(json.dumps({"cpu_s": time.process_time() - c0, "messages": n,
 """
 _OUR_PAIRING = """
 import json, resource, sys, time
-from sm_sim.nodes.robot_bag import pair_robot_bags
+from sm_sim.ros.robot_bag import pair_robot_bags
 from sm_sim.robot import robot_config_from_dict
 cfg = robot_config_from_dict(json.loads(sys.argv[2]))
 c0 = time.process_time()

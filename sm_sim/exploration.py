@@ -23,7 +23,7 @@ Fixed semantics (see docs/sim.md):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np

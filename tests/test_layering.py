@@ -1,7 +1,7 @@
 """Pure cores, thin shells, imports one way: sm_msgs_py <- sm_sim <- sm_learner.
 
 The learning core (sm_learner outside nodes/ and experiment/) imports neither sm_sim, sm_msgs_py
-nor rclpy; the simulation core (sm_sim outside nodes/) imports neither sm_msgs_py nor rclpy. The
+nor rclpy; the simulation core (sm_sim outside nodes/ and ros/) imports neither sm_msgs_py nor rclpy. The
 contract (sm_msgs_py) imports neither sm_sim nor sm_learner, and sm_sim never imports sm_learner.
 Only sm_learner/experiment/ (launcher, replay, reproduce) joins world and method; sm_learner's
 nodes speak the wire, not the world. Every file in a nodes/ folder is one node.
@@ -27,7 +27,7 @@ CORES = {
 }
 
 
-SHELLS = ("nodes", "experiment")
+SHELLS = ("nodes", "experiment", "ros")     # ros/: sm_sim's ROS glue that is not a node (robot_io, robot_bag)
 # every module of a package (shells included) may not import these
 ONE_WAY = {"sm_msgs_py": ("sm_sim", "sm_learner"), "sm_sim": ("sm_learner",)}
 
@@ -104,14 +104,9 @@ def test_only_experiment_joins_world_and_method():
     assert joins, "experiment/ is where world and method meet; nothing there imports sm_sim?"
 
 
-# Not nodes, still in a nodes/ folder until the robot conversion moves beside the codecs
-# (docs/architecture.md, "Decisions, and what is not done yet").
-KNOWN_NOT_NODES = {"sm_sim/nodes/robot_io.py", "sm_sim/nodes/robot_bag.py"}
-
-
 def node_files() -> list[Path]:
     return sorted(p for pkg in ("sm_msgs_py", "sm_sim", "sm_learner") for p in (ROOT / pkg).rglob("nodes/*.py")
-                  if p.name != "__init__.py" and str(p.relative_to(ROOT)) not in KNOWN_NOT_NODES)
+                  if p.name != "__init__.py")
 
 
 @pytest.mark.parametrize("path", node_files(), ids=lambda p: str(p.relative_to(ROOT)))

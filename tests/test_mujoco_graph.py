@@ -25,7 +25,7 @@ pytest.importorskip("mujoco")
 from sm_msgs_py import codecs, ros_env, topics  # noqa: E402
 from sm_msgs_py.bag import BagReader  # noqa: E402
 from sm_sim import make_world  # noqa: E402
-from sm_sim.nodes.robot_io import is_hold  # noqa: E402
+from sm_sim.ros.robot_io import is_hold  # noqa: E402
 from sm_learner.metrics import pairwise_distances  # noqa: E402
 from proc_util import REPO, reap  # noqa: E402
 

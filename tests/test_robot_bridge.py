@@ -18,7 +18,7 @@ from std_msgs.msg import Float32MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 from sm_msgs_py import cdr, codecs, topics
-from sm_sim.nodes import robot_io
+from sm_sim.ros import robot_io
 from proc_util import reap, start, wait_for
 
 pytestmark = pytest.mark.integration

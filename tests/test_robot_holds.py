@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
 from sm_msgs_py import topics  # noqa: E402
-from sm_sim.nodes import robot_io  # noqa: E402
+from sm_sim.ros import robot_io  # noqa: E402
 from proc_util import reap, start  # noqa: E402
 
 pytestmark = pytest.mark.integration

@@ -624,7 +624,7 @@ def test_safe_motion_never_exceeds_the_joint_limits():
 
 
 def test_trajectory_commands_stop_at_rest_and_the_hold_is_no_sample():
-    from sm_sim.nodes import robot_io
+    from sm_sim.ros import robot_io
     msg = robot_io.encode_command([0.1, 0.2], NAMES, "trajectory", 2.5)
     (pt,) = msg.points
     assert list(pt.velocities) == [0.0, 0.0] and list(pt.accelerations) == [0.0, 0.0]
@@ -658,7 +658,7 @@ def test_a_lost_command_is_presumed_lost_after_a_finite_timeout_from_the_config(
     """The explorer waited for a settle report forever (ack_timeout infinite): one command lost on
     the way to the bridge deadlocked the run. Now the bridge's world description gives the wait."""
     from sm_sim.babbling import FlowControl
-    from sm_sim.nodes import robot_io
+    from sm_sim.ros import robot_io
     cfg = config(settle={"timeout": 1.5, "sensation_timeout": 0.5})
     command = robot_io.robot_world_description(cfg).parameters["command"]
     assert command["ack_timeout"] == pytest.approx(1.5 + 0.5 + 2.0)

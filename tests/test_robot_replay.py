@@ -133,7 +133,7 @@ def test_replay_pairs_an_independently_written_rosbag2_folder(session, tmp_path)
 
 
 def test_single_mcap_gives_the_same_transitions_as_the_folder(session, tmp_path):
-    from sm_sim.nodes.robot_bag import pair_robot_bags
+    from sm_sim.ros.robot_bag import pair_robot_bags
 
     folder, single, config, expected, world = session
     cfg = robot_config_from_dict(CONFIG)
@@ -175,7 +175,7 @@ def test_sm_play_refuses_command_topics_unless_allowed(session, capsys):
 def test_each_bag_given_is_its_own_session(session, tmp_path):
     """Two bags given together shared one pairer: a first half left at the end of one paired with
     the next bag's first command, and every pair after it was shifted. Now each bag is a session."""
-    from sm_sim.nodes.robot_bag import pair_robot_bags
+    from sm_sim.ros.robot_bag import pair_robot_bags
     folder, _, _, expected, _ = session
     msgs, _, _ = synthesise()
     starts = [i for i, m in enumerate(msgs) if m[0] == "/arm_controller/joint_trajectory"]
@@ -193,7 +193,7 @@ def test_robot_replay_streams_the_bag(session, tmp_path, monkeypatch):
     """The robot replay held every raw message of a bag in memory (a 20 GB camera bag ran out):
     now it streams through a short reorder window, so its peak does not grow with the bag."""
     import tracemalloc
-    from sm_sim.nodes.robot_bag import pair_robot_bags
+    from sm_sim.ros.robot_bag import pair_robot_bags
     small = session[0]
     monkeypatch.setattr(__import__(__name__), "PAIRS", 360)
     msgs, _, _ = synthesise(seed=5)

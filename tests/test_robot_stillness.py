@@ -231,7 +231,7 @@ def teleop_bag(tmp_path_factory):
 
 
 def test_a_command_free_bag_pairs_its_rests_without_mis_pairing(teleop_bag):
-    from sm_sim.nodes.robot_bag import pair_robot_bags
+    from sm_sim.ros.robot_bag import pair_robot_bags
     bag, rests, world, scans = teleop_bag
     out = pair_robot_bags([bag], cfg_of())
     c = out.counters
@@ -299,7 +299,7 @@ def test_live_bridge_pairs_rests_with_no_command(tmp_path):
 
     from proc_util import reap, start
     from sm_msgs_py import codecs, topics
-    from sm_sim.nodes import robot_io
+    from sm_sim.ros import robot_io
 
     config = tmp_path / "robot.yaml"
     config.write_text(BRIDGE_CONFIG)

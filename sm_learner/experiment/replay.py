@@ -290,8 +290,8 @@ def _stats(values: Sequence[float]) -> tuple[float, float]:
 # ------------------------------------------------------------------------------------ replay
 def load_robot_bags(bag_paths, robot_config) -> BagContents:
     """``--robot FILE``: pair the bags' raw robot topics into transitions with the live bridge's core
-    (:mod:`sm_sim.nodes.robot_bag`), instead of reading recorded ``/sm/transitions``."""
-    from sm_sim.nodes.robot_bag import RobotBagError, pair_robot_bags
+    (:mod:`sm_sim.ros.robot_bag`), instead of reading recorded ``/sm/transitions``."""
+    from sm_sim.ros.robot_bag import RobotBagError, pair_robot_bags
     from sm_sim.robot import load_robot_config
 
     cfg = load_robot_config(robot_config) if isinstance(robot_config, (str, os.PathLike)) else robot_config

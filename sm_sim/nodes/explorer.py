@@ -37,7 +37,7 @@ from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import Latched, SmNode, run
 
 from sm_sim.babbling import COUNTERS, FlowControl, MotorSampler
-from sm_sim.nodes import robot_io
+from sm_sim.ros import robot_io
 from sm_sim.robot.motion import SafeMotion
 
 

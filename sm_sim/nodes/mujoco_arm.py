@@ -25,7 +25,7 @@ from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import SmNode, run
 
 from sm_sim import SimConfigError, make_world
-from sm_sim.nodes import robot_io
+from sm_sim.ros import robot_io
 from sm_sim.robot.fake_arm import SceneSchedule
 from sm_sim.worlds.mujoco_robot import MujocoArmRobot
 

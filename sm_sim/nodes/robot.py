@@ -35,8 +35,8 @@ from sm_msgs_py import codecs, graph, topics
 from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import SmNode, run
 
-from sm_sim.nodes import robot_io
-from sm_sim.nodes.robot_io import robot_world_description
+from sm_sim.ros import robot_io
+from sm_sim.ros.robot_io import robot_world_description
 from sm_sim.robot import HeldOut, Pairer, RobotConfigError, load_robot_config
 
 

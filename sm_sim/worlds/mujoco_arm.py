@@ -478,7 +478,6 @@ def build_mjcf(world: MujocoArmWorld, gravity_compensation: bool = False) -> str
         geoms.append(f'      <geom name="object{i}" type="{o["kind"]}" pos="{_fmt(*o["center"])}" '
                      f'euler="0 0 {o["yaw"]!r}" size="{_fmt(*o["size"])}" rgba="{_fmt(*o["rgba"])}"/>')
     L = world.segment_lengths
-    nj = len(world.joint_names)
     lo, hi = world.motor_low, world.motor_high
     indent = "    "
     arm = [f'{indent}<body name="base" pos="{_fmt(*world.base)}">',

@@ -23,7 +23,7 @@ from sm_msgs_py import codecs
 from sm_msgs_py.bag import BagDamagedWarning, BagReader, bag_files
 from sm_msgs_py.errors import ContractError
 
-from sm_sim.nodes import robot_io
+from sm_sim.ros import robot_io
 from sm_sim.robot import HeldOut, Pairer, RobotConfig
 
 REORDER_NS = 2_000_000_000   # log-time window within which a bag's messages are put back in order
