@@ -108,7 +108,6 @@ class BagContents:
 
 def _bag_files(path: Path) -> list[Path]:
     """A bag file, or a rosbag2 bag folder (the files its metadata.yaml lists, else its ``*.mcap``)."""
-    from sm_msgs_py.bag import bag_files
     return bag_files(path)
 
 
