@@ -90,8 +90,15 @@ def pair_robot_bags(bag_paths: Iterable, cfg: RobotConfig) -> RobotBagContents:
     pairers[-1].end()
     take(pairers[-1])
     n_m, n_s = cfg.n_joints, cfg.sensation_size
-    stack = lambda name, w: (np.stack([getattr(t, name) for t in rows]).astype(np.float32) if rows  # noqa: E731
-                             else np.zeros((0, w), np.float32))
+
+    def stack(name: str, width: int) -> np.ndarray:
+        """The rows' field as one float32 matrix, each row's own array released as it is copied
+        (a camera session's frames are then held once, not twice, at the end)."""
+        out = np.empty((len(rows), width), np.float32)
+        for i, t in enumerate(rows):
+            out[i] = getattr(t, name)
+            setattr(t, name, None)
+        return out
     probe_m = probe_p = None
     if held is not None and held.motor:
         probe_m = np.stack(held.motor).astype(np.float32)
