@@ -47,12 +47,17 @@ def test_the_settle_timeout_follows_the_clock_topic_under_use_sim_time(tmp_path)
                                                                reliability=ReliabilityPolicy.RELIABLE))
     cmd = node.create_publisher(JointTrajectory, "/arm/joint_trajectory", topics.COMMAND_QOS)
     js = node.create_publisher(JointState, "/arm/joint_states", topics.COMMAND_QOS)
-    sim = {"ns": T0}
+    # the clock: before the command it runs at wall rate (the bridge's timers, its status among
+    # them, run on it: a clock held from the start would leave the test nothing to wait on)
+    t_start = time.monotonic()
+    sim = {"ns": T0, "live": True}
 
     def spin_until(predicate, timeout: float) -> bool:
         """Spin, publishing /clock (held at sim['ns']) and a joint state far from the target every 20 ms."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
+            if sim["live"]:
+                sim["ns"] = T0 + int((time.monotonic() - t_start) * 1e9)
             clock.publish(Clock(clock=robot_io.stamp_from_ns(sim["ns"])))
             js.publish(robot_io.encode_joint_state(NAMES, [0.0, 0.0], [0.0, 0.0], sim["ns"]))
             rclpy.spin_once(node, timeout_sec=0.02)
@@ -62,6 +67,8 @@ def test_the_settle_timeout_follows_the_clock_topic_under_use_sim_time(tmp_path)
     try:
         assert spin_until(lambda: cmd.get_subscription_count() and clock.get_subscription_count() and status, 90), \
             log.read_text()
+        sim["live"] = False
+        base = sim["ns"]
         cmd.publish(robot_io.encode_command([0.5, 0.5], NAMES, "trajectory", 0.1))
         sent = time.monotonic()
         # /clock runs at a quarter of wall time and stops at 0.8 s (under settle.timeout = 1 s): three
@@ -71,14 +78,14 @@ def test_the_settle_timeout_follows_the_clock_topic_under_use_sim_time(tmp_path)
 
         def slow_clock() -> bool:
             if slow["on"]:
-                sim["ns"] = T0 + int(min(0.25 * (time.monotonic() - sent), 0.8) * 1e9)
+                sim["ns"] = base + int(min(0.25 * (time.monotonic() - sent), 0.8) * 1e9)
             return (time.monotonic() - sent > 3.0 and status.get("received_commands", 0) == 1
                     and status.get("joint_states", 0) > 20)
         assert spin_until(slow_clock, 60), {k: status.get(k) for k in ("received_commands", "joint_states")}
         assert status.get("samples_done", 0) == 0 and status.get("failed.timeout", 0) == 0, status
         slow["on"] = False
         # /clock moves 2 s on (past settle.timeout = 1 s): the sample times out
-        sim["ns"] = T0 + 2 * 10**9
+        sim["ns"] = base + 2 * 10**9
         assert spin_until(lambda: status.get("samples_done", 0) == 1, 30), status
         assert status["failed.timeout"] == 1 and status["samples_ok"] == 0, status
     finally:
