@@ -64,7 +64,7 @@ class RobotBridgeNode(SmNode):
         self._done_reported = -1
         self._silent = False
         self._last_warn: dict[str, float] = {}
-        self._stopping_since: Optional[float] = None   # fail_after reached: exiting once the counters can go out
+        self._stopping_since: Optional[float] = None   # fail_after reached: inputs are ignored while it exits
 
         latched = topics.LATCHED_QOS
         self.pub_world = self.create_publisher(String, topics.WORLD_DESCRIPTION.name, latched)
@@ -175,14 +175,13 @@ class RobotBridgeNode(SmNode):
             self._warn(w.split(" ", 1)[0] + " drift", w)
         self.pairer.warnings.clear()
         if self._stopping_since is not None:
-            self._finish_when_heard()
             return
         if self.fail_after and self.pairer.consecutive_failures >= self.fail_after and self.exit_code == 0:
             self.get_logger().fatal(f"stopping: the last {self.pairer.consecutive_failures} samples all failed: "
                                     + self.pairer.diagnosis())
             self._publish_status(force=True)
             self._stopping_since = time.monotonic()
-            self._finish_when_heard()
+            self.finish(3)      # SmNode.shutdown sends the final counters once the launcher can hear them
             return
         for t in self.pairer.pop_transitions():
             if self.held_out is not None:
@@ -200,13 +199,6 @@ class RobotBridgeNode(SmNode):
         if done != self._done_reported:  # a command finished: tell the explorer at once
             self._done_reported = done
             self._publish_status(force=True)
-
-    def _finish_when_heard(self) -> None:
-        """Exit 3 once the final counters can reach the launcher: a bridge that fails within its
-        first second may exit before discovery matched the launcher's /diagnostics reader, and
-        its counters were then lost (summary.json's robot section came out empty). At most 3 s."""
-        if self._diag_pub.get_subscription_count() > 0 or time.monotonic() - self._stopping_since > 3.0:
-            self.finish(3)
 
     def _publish_held_out(self) -> None:
         m = np.stack(self.held_out.motor).astype(np.float32)

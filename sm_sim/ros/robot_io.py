@@ -37,9 +37,9 @@ def sensation_type_name(cfg: RobotConfig) -> str:
 
 
 def decode_raw(raw: bytes, type_name: str) -> Any:
-    """A serialized message as the bridge reads it: joint states, scans, images and points straight
-    from their CDR bytes (:func:`cdr.read`; what rclpy's deserializer builds per message is most of
-    the bridge's CPU at a Franka's 1 kHz), anything else through rclpy. ContractError if it does not parse."""
+    """A serialized message as the bridge and the offline pairing read it: joint states, scans, images
+    and points straight from their CDR bytes (:func:`cdr.read`; rclpy's message building was most of
+    the offline pairing's CPU), anything else through rclpy. ContractError if it does not parse."""
     try:
         values = cdr.read(raw, type_name)
     except ValueError as exc:
