@@ -392,14 +392,16 @@ class Trainer:
 
     def train(self, data, n_steps: int | None = None, callback: Callable | None = None,
               progress: bool = True, checkpoint_path=None, checkpoint_every: int | None = None,
-              eval_every: int | None = None) -> np.ndarray:
+              eval_every: int | None = None, should_stop: Callable[[], bool] | None = None) -> np.ndarray:
         """Train for ``n_steps`` steps (default: up to config.max_steps) or until
         every member has stopped.  ``data``: TransitionData / ReplayBuffer, or a
         list of them (one per member; all members must share motor and sensation
         sizes, dataset lengths may differ).  ``callback(trainer, step, losses)``
         runs every ``eval_every`` steps (default config.eval_every).  Returns the
         last losses.  ReplayBuffers may grow between calls (or inside the
-        callback); each draw is uniform over their contents at that step."""
+        callback); each draw is uniform over their contents at that step.
+        ``should_stop()`` is asked before every step: a stop request (Ctrl-C) ends the loop
+        between two steps, never inside one."""
         self._require_norm()
         sources = self._as_sources(data)
         for k, s in enumerate(sources):
@@ -420,7 +422,7 @@ class Trainer:
         t0 = time.time()
         losses = self.last_loss
         for _ in range(n_steps):
-            if self.stopped.all():
+            if self.stopped.all() or (should_stop is not None and should_stop()):
                 break
             idx = self.draw_indices(sources)
             losses = self._step_tensors(*gather(idx), normalised=pre)

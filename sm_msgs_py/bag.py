@@ -50,7 +50,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from . import cdr
+from . import cdr, signals
 
 __all__ = [
     "BagDamagedWarning", "BagReader", "BagWriter", "BagMessage", "bag_file", "bag_files", "bag_summary",
@@ -818,7 +818,11 @@ def repair(src: str | os.PathLike, dst: str | os.PathLike | None = None) -> dict
                     continue
                 writer.add_topic(ch.topic, schema.name, qos=ch.metadata.get("offered_qos_profiles", ""),
                                  type_hash_str=ch.metadata.get("topic_type_hash", ""), schema_data=schema.data)
+            interrupted = False
             for m in reader.messages(decode=False):
+                if signals.requested():      # Ctrl-C: the copy so far is closed and indexed, and says so
+                    interrupted = True
+                    break
                 if m.topic not in writer.topics:
                     continue
                 writer.write_raw(m.topic, m.message, m.log_time_ns, m.publish_time_ns)
@@ -828,7 +832,7 @@ def repair(src: str | os.PathLike, dst: str | os.PathLike | None = None) -> dict
                     writer.add_metadata(name, data)
             report = {"source": str(src_file), "output": str(writer.path), "messages": sum(kept.values()),
                       "message_counts": kept, "source_damaged": reader.damaged, "source_error": reader.error,
-                      "source_indexed": reader.indexed}
+                      "source_indexed": reader.indexed, "interrupted": interrupted}
             writer.add_metadata("sm_bag.repair", {k: json.dumps(v) for k, v in report.items()})
     return report
 
@@ -836,6 +840,8 @@ def repair(src: str | os.PathLike, dst: str | os.PathLike | None = None) -> dict
 def main(argv: Optional[list[str]] = None) -> int:
     """``sm-bag info BAG`` (JSON summary) and ``sm-bag repair BAG [-o OUT]`` (indexed copy)."""
     import argparse
+
+    signals.install()  # Ctrl-C during a repair: a request the copy loop checks
 
     ap = argparse.ArgumentParser(prog="sm-bag", description="inspect and repair the project's MCAP bags")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -858,14 +864,23 @@ def main(argv: Optional[list[str]] = None) -> int:
                 raise ValueError(f"{out} already exists; remove it or choose --output")
         elif len(files) > 1:
             raise ValueError(f"{args.bag} holds {len(files)} files")
-        reports = [repair(f, out) for f in files]
+        reports = []
+        for f in files:
+            if signals.requested():
+                break
+            reports.append(repair(f, out))
     except (OSError, ValueError) as exc:
         print(f"sm-bag {args.command}: {exc}", file=sys.stderr)
         return 1
     for report in reports:
         lost = "" if not report["source_damaged"] else f"; the source was damaged ({report['source_error']})"
         print(f"sm-bag repair: wrote {report['output']}: {report['messages']} message(s) on "
-              f"{len(report['message_counts'])} topic(s){lost}")
+              f"{len(report['message_counts'])} topic(s){lost}"
+              + ("; INTERRUPTED: the copy holds only the messages before the stop" if report["interrupted"] else ""))
+    if signals.requested():
+        print(f"sm-bag repair: interrupted after {len(reports)} of {len(files)} file(s); the copy is incomplete",
+              file=sys.stderr)
+        return 130
     return 0
 
 

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import sys
 import threading
 import time
@@ -34,7 +33,7 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
-from . import ros_env
+from . import ros_env, signals
 
 ros_env.configure(os.environ)
 
@@ -232,6 +231,7 @@ class SmNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.finished = threading.Event()
         self.exit_code = 0
+        self.fatal_reason = ""  # why the node stopped the run (fail()): sent whole in its final counters
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, topics.DIAGNOSTICS.qos)
         if diagnostics_period > 0:
             self.create_timer(diagnostics_period, self.publish_diagnostics)
@@ -366,7 +366,10 @@ class SmNode(Node):
         values["final"] = int(final)
         # this message itself counts: published./diagnostics is incremented by publish()
         values[topic_key("published", self._diag_pub.topic_name)] = self._diag_pub.published + 1
-        self._diag_pub.publish(codecs.encode_metrics(values, self.get_name(), message=self.waiting_for()[:200],
+        # the final message carries the fatal reason whole, or nothing (the launcher shows it and
+        # keeps it in summary.json); the periodic ones what the node waits for, short
+        message = self.fatal_reason if final else self.waiting_for()[:200]
+        self._diag_pub.publish(codecs.encode_metrics(values, self.get_name(), message=message,
                                                      stamp_ns=self.now_ns()))
 
     def now_ns(self) -> int:
@@ -398,6 +401,13 @@ class SmNode(Node):
         self.exit_code = code
         self.finished.set()
 
+    def fail(self, reason: str, code: int) -> None:
+        """Stop the node because it cannot go on: the reason is logged (FATAL) and sent whole in the
+        final counters, so the launcher shows it complete and keeps it in summary.json."""
+        self.fatal_reason = reason
+        self.get_logger().fatal(reason)
+        self.finish(code)
+
     def close(self) -> None:
         """Release resources before shutdown (threads, files, a last partial batch); subclasses
         extend. Runs while the context is still valid, so it may publish."""
@@ -410,7 +420,7 @@ class SmNode(Node):
         return (any(i.node_name == graph.LAUNCHER for i in infos)
                 and self._diag_pub.get_subscription_count() >= len(infos))
 
-    def _await_diagnostics_reader(self, timeout: float) -> None:
+    def _await_diagnostics_reader(self, timeout: float, hurry: Callable[[], bool] = lambda: False) -> None:
         """A node its launcher started (``SM_PARENT_PID``) that stops in its first moments may not
         be matched yet with the launcher's /diagnostics reader, and its final counters were then
         lost (the bridge's summary section once came out empty so; an explorer that reached its
@@ -420,36 +430,26 @@ class SmNode(Node):
             return
         self.get_logger().info(f"final counters: waiting up to {timeout:g} s for the launcher's /diagnostics reader")
         deadline = time.monotonic() + timeout
-        while not self._launcher_hears() and time.monotonic() < deadline:
+        while not self._launcher_hears() and time.monotonic() < deadline and not hurry():
             time.sleep(0.02)
 
-    def shutdown(self, ack_timeout: float = 3.0) -> None:
+    def shutdown(self, ack_timeout: float = 3.0, hurry: Callable[[], bool] = lambda: False) -> None:
         """close(), then the final counters (once a launcher's reader can hear them); wait until
-        every matched reader acknowledged."""
+        every matched reader acknowledged. ``hurry()`` true (a second stop signal) cuts both waits
+        short; close() still runs whole."""
         try:
             self.close()
         finally:
-            self._await_diagnostics_reader(ack_timeout)
+            self._await_diagnostics_reader(ack_timeout, hurry)
             self.publish_diagnostics(final=True)
             deadline = time.monotonic() + ack_timeout
             for pub in self._counted:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    break
                 try:
-                    pub.wait_for_all_acked(Duration(seconds=left))
+                    while not hurry() and (left := deadline - time.monotonic()) > 0:
+                        if pub.wait_for_all_acked(Duration(seconds=min(left, 0.1))):
+                            break
                 except Exception:  # noqa: BLE001 - best effort at shutdown
                     pass
-
-
-def _stop_on_signals(stop: threading.Event) -> dict[int, Any]:
-    """SIGINT/SIGTERM only stop the spin (rclpy's own handlers would invalidate the context
-    before close() flushes); a second signal interrupts at once."""
-    def on_signal(signum: int, _frame: Any) -> None:
-        if stop.is_set():
-            raise KeyboardInterrupt
-        stop.set()
-    return {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
 
 
 def make_executor(node: SmNode):
@@ -496,19 +496,20 @@ def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, t
 
     A :class:`ParameterError` at start is logged (node, parameter, value) and exits with code 2;
     another refused setting (a ValueError or OSError from the node, e.g. resume without a
-    checkpoint) exits 1 with its one-line reason. SIGINT/SIGTERM stop the spin only; then the
-    executor is shut down, ``close()`` runs with a valid context, the final counters are
-    published and acknowledged, and the code is 0. ``threads`` is ignored (the node's class says
-    what executor it needs).
+    checkpoint) exits 1 with its one-line reason. SIGINT/SIGTERM are a request the spin loop
+    checks (:mod:`sm_msgs_py.signals`: no exception is ever raised inside an rclpy call): then
+    the executor is shut down, ``close()`` runs with a valid context, the final counters are
+    published and acknowledged, and the code is the node's (0 unless it finished with another).
+    A second signal cuts the drain and the acknowledgement waits short; a third ends the process
+    at once. ``threads`` is ignored (the node's class says what executor it needs).
     """
+    stop = signals.install()  # first: a stop sent while this process was importing arrives now
     argv = list(sys.argv if args is None else args)
     user = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
     if "-h" in user or "--help" in user:
         return print_help(node_factory, argv[0])
     ros_env.bind_to_parent()  # before rclpy.init: no DDS thread exists yet
-    rclpy.init(args=list(sys.argv if args is None else args), signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    previous = _stop_on_signals(stop)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None
     code = 0
@@ -516,10 +517,10 @@ def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, t
         node = node_factory()
         executor = make_executor(node)
         executor.add_node(node)
-        while rclpy.ok() and not node.finished.is_set() and not stop.is_set():
+        while rclpy.ok() and not node.finished.is_set() and not stop.requested:
             executor.spin_once(timeout_sec=0.1)
         deadline = time.monotonic() + node.drain_s
-        while rclpy.ok() and time.monotonic() < deadline:
+        while rclpy.ok() and time.monotonic() < deadline and not stop.hurried:
             executor.spin_once(timeout_sec=0.02)
         code = node.exit_code
     except ParameterError as exc:
@@ -530,7 +531,7 @@ def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, t
             raise
         print(f"[{getattr(node_factory, '__name__', 'node')}] cannot start: {exc}", file=sys.stderr, flush=True)
         code = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         code = node.exit_code if node is not None else 0
     finally:
         if executor is not None:
@@ -538,12 +539,11 @@ def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, t
         if node is not None:
             try:
                 if rclpy.ok():
-                    node.shutdown()
+                    node.shutdown(hurry=lambda: stop.hurried)
                 else:
                     node.close()
             finally:
                 node.destroy_node()
         rclpy.try_shutdown()
-        for s, h in previous.items():
-            signal.signal(s, h)
+        # The counting handlers stay: a signal during interpreter exit must not raise either.
     return code

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import heapq
 import os
-import signal
 import sys
 import time
 import warnings
@@ -39,7 +38,7 @@ from typing import Any, Iterator, Optional, Sequence
 
 import yaml
 
-from . import ros_env
+from . import ros_env, signals
 from .bag import BagDamagedWarning, bag_files
 
 
@@ -180,9 +179,8 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
     say = (lambda text: None) if quiet else (lambda text: print(f"[sm-play] {text}", flush=True))
     from rclpy.signals import SignalHandlerOptions
 
-    stop = {"now": False}
-    rclpy.init(args=["sm_play"], signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: stop cleanly
-    previous = {s: signal.signal(s, lambda *_: stop.update(now=True)) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop = signals.install()  # Ctrl-C: a request the loops below check, never an exception in rclpy
+    rclpy.init(args=["sm_play"], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("sm_play")
     counts = {t: 0 for t in channels}
     quiet_damage = warnings.catch_warnings()     # a damaged file is reported by file_messages
@@ -203,7 +201,7 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
                 history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE))
             clock_msg = Clock()
         deadline = time.monotonic() + wait
-        while time.monotonic() < deadline and not stop["now"]:
+        while time.monotonic() < deadline and not stop.requested:
             if all(p.get_subscription_count() > 0 for p, _ in pubs.values()) and (
                     clock_pub is None or clock_pub.get_subscription_count() > 0):
                 break
@@ -221,12 +219,12 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
             window[topic] = max(1, min(depths) // 2) if depths else 50
         unacked = {t: 0 for t in pubs}
         late: dict = {}
-        while not stop["now"]:
+        while not stop.requested:
             t0_wall = time.monotonic()
             t0_log = None
             last_clock = None              # each loop starts the clock again from the bag's start
             for log_ns, topic, data in bag_messages(files, wanted, late):
-                if stop["now"]:
+                if stop.requested:
                     break
                 if t0_log is None:
                     t0_log = log_ns
@@ -244,14 +242,14 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
                 if rate == 0 and reliable:
                     unacked[topic] += 1
                     if unacked[topic] >= window[topic]:
-                        while not pub.wait_for_all_acked(Duration(seconds=0.5)) and not stop["now"]:
+                        while not pub.wait_for_all_acked(Duration(seconds=0.5)) and not stop.requested:
                             pass
                         unacked[topic] = 0
             if not loop:
                 break
         # let late acknowledgements and latched deliveries go out before the publishers vanish
         for pub, reliable in pubs.values():
-            if reliable and not stop["now"]:
+            if reliable and not stop.requested:
                 pub.wait_for_all_acked(Duration(seconds=2.0))
         for path, n in late.items():
             say(f"{path}: {n} message(s) more than {REORDER_NS * 1e-9:g} s (or {REORDER_BYTES >> 20} MB) out of "
@@ -261,12 +259,11 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
         quiet_damage.__exit__(None, None, None)
         node.destroy_node()
         rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     return counts
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    signals.install()  # first: a Ctrl-C while the bag is opened is a request too
     ap = argparse.ArgumentParser(prog="sm-play", description=__doc__.split("\n\n")[0])
     ap.add_argument("bag", metavar="BAG", help="an .mcap file or a rosbag2 folder (metadata.yaml + *.mcap)")
     ap.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")

@@ -43,6 +43,13 @@ def spin_until(node, predicate, timeout: float) -> bool:
     return bool(predicate())
 
 
+def spin_until_all(node, conditions: dict, timeout: float) -> list[str]:
+    """Spin until every named condition holds; returns the names of those that never did."""
+    unmet = lambda: [name for name, ok in conditions.items() if not ok()]  # noqa: E731
+    spin_until(node, lambda: not unmet(), timeout)
+    return unmet()
+
+
 def node_cmd(module: str, **params) -> list[str]:
     args = ["-m", module, "--ros-args"]
     for k, v in params.items():
@@ -86,15 +93,18 @@ def test_nodes_reject_garbage_and_keep_serving(tmp_path, ros_node):
         assert not set(subs) & topics.GROUND_TRUTH_TOPICS, subs
         assert not set(subs) & {topics.PROBE_POSITION.absolute, topics.TRANSLATION.absolute, topics.METRICS.absolute}
 
-        pub = start(["tests/procs/garbage_pub.py", "300"], tmp_path / "garbage.log")
+        # every node that is to see the garbage must be matched first (the test's reader is one more)
+        readers = {topics.TRANSITIONS.name: 2, topics.LEARNER_STATUS.name: 2}
+        pub = start(["tests/procs/garbage_pub.py", "300", json.dumps(readers)], tmp_path / "garbage.log")
         procs.append(pub)
-        ok = spin_until(ros_node, lambda: sum(rows) >= 300
-                        and diags.get("sm_simulator", {}).get("rejected", 0) >= 10
-                        and diags.get("sm_learner", {}).get("rejected", 0) >= 4
-                        and diags.get("sm_evaluator", {}).get("rejected", 0) >= 2
-                        and learner_status.get("step", 0) > 0, 90)
+        unmet = spin_until_all(ros_node, {
+            "300 transition rows": lambda: sum(rows) >= 300,
+            "simulator rejected 10": lambda: diags.get("sm_simulator", {}).get("rejected", 0) >= 10,
+            "learner rejected 4": lambda: diags.get("sm_learner", {}).get("rejected", 0) >= 4,
+            "evaluator rejected 2": lambda: diags.get("sm_evaluator", {}).get("rejected", 0) >= 2,
+            "learner trained": lambda: learner_status.get("step", 0) > 0}, 180)
         logs = "\n".join(f"--- {p.name}\n{p.read_text()[-1500:]}" for p in tmp_path.glob("*.log"))
-        assert ok, (sum(rows), diags, learner_status, logs)
+        assert not unmet, (f"never seen: {unmet}", sum(rows), diags, learner_status, logs)
         # Exactly the malformed ones were rejected; the good pairs all became transitions.
         assert diags["sm_simulator"]["rejected"] == 10
         assert diags["sm_learner"]["rejected"] == 4

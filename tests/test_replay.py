@@ -138,18 +138,18 @@ def test_deterministic_for_a_seed(bag, tmp_path):
 
 def test_resume_equals_uninterrupted(bag, tmp_path, monkeypatch):
     full = replay(bag, tmp_path / "full", STEPS, seed=1, eval_every=EVAL, **FAST)
-    # Crash after the checkpoint of step 100, at the evaluation of step 150 (before its checkpoint).
+    # A crash after the checkpoint of step 100, at the evaluation of step 150 (before its checkpoint).
     import sm_learner.experiment.replay as rp
     real = rp.History.log_trainer
 
     def crash(self, trainer, step, *a, **k):
         if step == 150:
-            raise KeyboardInterrupt
+            raise RuntimeError("power cut")
         return real(self, trainer, step, *a, **k)
 
     monkeypatch.setattr(rp.History, "log_trainer", crash)
-    cut = replay(bag, tmp_path / "cut", STEPS, seed=1, eval_every=EVAL, **FAST)
-    assert cut["interrupted"] and cut["checkpoint_step"] == 100
+    with pytest.raises(RuntimeError, match="power cut"):
+        replay(bag, tmp_path / "cut", STEPS, seed=1, eval_every=EVAL, **FAST)
     monkeypatch.setattr(rp.History, "log_trainer", real)
     res = replay(bag, tmp_path / "cut", STEPS, seed=1, eval_every=EVAL, resume=True, **FAST)
     assert res["resumed_from_step"] == 100 and res["final_step"] == STEPS
@@ -158,6 +158,33 @@ def test_resume_equals_uninterrupted(bag, tmp_path, monkeypatch):
     hf, hr = read_history(tmp_path / "full" / "metrics.csv"), read_history(tmp_path / "cut" / "metrics.csv")
     assert hr["step"].tolist() == hf["step"].tolist()            # no duplicate rows for the redone steps
     np.testing.assert_allclose(hr["loss"], hf["loss"], rtol=1e-6)
+
+
+def test_ctrl_c_stops_between_steps_and_resumes_to_the_uninterrupted_run(bag, tmp_path, monkeypatch):
+    """A stop request (Ctrl-C as sm_msgs_py.signals takes it) during the evaluation of step 120:
+    training ends between two steps (the evaluation's checkpoint of step 120 is still written),
+    the summary says interrupted, and the resumed run ends where an uninterrupted one does."""
+    from sm_msgs_py import signals
+    import sm_learner.experiment.replay as rp
+    full = replay(bag, tmp_path / "full", STEPS, seed=1, eval_every=20, **FAST)
+    real = rp.History.log_trainer
+    stop = signals.install()
+
+    def ctrl_c(self, trainer, step, *a, **k):
+        if step == 120:
+            stop.request()
+        return real(self, trainer, step, *a, **k)
+
+    monkeypatch.setattr(rp.History, "log_trainer", ctrl_c)
+    try:
+        cut = replay(bag, tmp_path / "cut", STEPS, seed=1, eval_every=20, **FAST)
+    finally:
+        stop.restore()
+    assert cut["interrupted"] and cut["final_step"] == 120 and cut["checkpoint_step"] == 120, cut
+    monkeypatch.setattr(rp.History, "log_trainer", real)
+    res = replay(bag, tmp_path / "cut", STEPS, seed=1, eval_every=20, resume=True, **FAST)
+    assert res["resumed_from_step"] == 120 and res["final_step"] == STEPS and not res["interrupted"]
+    assert res["loss"] == pytest.approx(full["loss"], rel=1e-6, abs=1e-9)
     # A checkpoint of another configuration is refused, naming the difference.
     with pytest.raises(Exception, match="dim_h"):
         replay(bag, tmp_path / "cut", STEPS, seed=1, dim_h=2, eval_every=EVAL, resume=True, **FAST)

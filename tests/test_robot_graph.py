@@ -171,8 +171,12 @@ def test_a_run_whose_samples_all_fail_stops_as_failed_naming_the_fix(tmp_path):
     assert "failed.clock_skew=6" in log and "received_commands=6" in log, log[-2000:]
     assert summary["robot"]["failed_samples_by_reason"] == {"clock_skew": 6}, summary["robot"]
     assert summary["robot"]["commands"] == 6 and summary["node_counters"]["sm_robot"]["final"] == 1
-    # the console names the reason and the fix
-    assert "the last 6 samples all failed" in text and "3.0" in text and "stamp_source: arrival" in text, text[-3000:]
+    # the console names the reason and the fix, whole (wrapped, never cut), and summary.json keeps it
+    from sm_sim.robot.pairing import FIXES
+    reason = summary["robot"]["failure_reason"]
+    assert reason.startswith("stopping: the last 6 samples all failed") and reason.endswith(FIXES["clock_skew"]), reason
+    assert summary["failure_reasons"] == {"robot": reason}, summary["failure_reasons"]
+    assert " ".join(reason.split()) in " ".join(text.split()), text[-3000:]
 
 
 def test_a_controller_that_does_not_fit_the_config_is_refused_before_any_command(tmp_path):

@@ -7,6 +7,8 @@ import sys
 
 import numpy as np
 import pytest
+
+from sm_msgs_py import signals
 import torch
 
 from proc_util import REPO
@@ -75,17 +77,23 @@ def test_finished_cases_are_kept_on_a_second_call(quick_run):
 
 
 def test_interrupted_case_resumes_to_the_uninterrupted_result(quick_run, tmp_path, monkeypatch):
+    """Ctrl-C as it arrives: a stop request (sm_msgs_py.signals) right after the checkpoint of step
+    100; the Trainer ends between two steps and the case stops there, its checkpoint kept."""
     out, results = quick_run
     real_save = rp.Trainer.save
+    stop = signals.install()
 
     def save_then_stop(self, path):
         real_save(self, path)
         if self.step_count == 100:
-            raise KeyboardInterrupt
+            stop.request()
 
     monkeypatch.setattr(rp.Trainer, "save", save_then_stop)
-    with pytest.raises(KeyboardInterrupt):
-        rp.run(["discrete"], tmp_path, mode="quick", progress=False, figures=False)
+    try:
+        with pytest.raises(signals.Interrupted):
+            rp.run(["discrete"], tmp_path, mode="quick", progress=False, figures=False)
+    finally:
+        stop.restore()
     assert (tmp_path / "discrete" / rp.CHECKPOINT.format("MTM")).exists()
     assert not (tmp_path / "discrete" / rp.RESULT.format("MTM")).exists()
     assert "Missing (not run or not finished): discrete" in (tmp_path / "results.md").read_text()

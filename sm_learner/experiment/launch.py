@@ -26,7 +26,7 @@ from typing import Any
 
 import yaml
 
-from sm_msgs_py import graph, ros_env
+from sm_msgs_py import graph, ros_env, signals
 from sm_sim.worlds import WORLDS
 
 from . import checks as launch_checks
@@ -346,26 +346,39 @@ def start_node(name: str, config: dict[str, Any], run_dir: Path, env: dict[str, 
     log = run_dir / "logs" / f"{name}.log"
     cmd = node_command(name, config, run_dir)
     handle = open(log, "wb")
-    popen = subprocess.Popen(cmd, env={**env, ros_env.PARENT_PID_VAR: str(os.getpid())}, stdout=handle,
-                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    with signals.spawn_blocked():  # a stop sent while the node imports waits for its handlers
+        popen = subprocess.Popen(cmd, env={**env, ros_env.PARENT_PID_VAR: str(os.getpid())}, stdout=handle,
+                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     handle.close()
     params = config["_params"][name]
     ends_itself = name == "explorer" or (name == "learner" and bool(params.get("exit_when_done")))
     return Proc(name, popen, log, expected_exit=ends_itself)
 
 
-def stop_all(procs: list[Proc], grace: float = 15.0, idle=None) -> None:
+HURRY_GRACE_S = 3.0
+
+
+def stop_all(procs: list[Proc], grace: float = 15.0, idle=None, hurried=lambda: False) -> None:
     """SIGINT the nodes stage by stage, upstream first (the explorer, then the simulator, which
     publishes its last partial batch, then learner and evaluator, the recorder last, so it keeps
     the final messages); SIGKILL any that outlive ``grace``. ``idle()`` runs while waiting (the
-    observer takes the nodes' final counters)."""
+    observer takes the nodes' final counters). Once ``hurried()`` (the user signalled again during
+    the stop) each stage's nodes get a second SIGINT (they cut their waits short) and at most
+    ``HURRY_GRACE_S``; the order stays, so the recorder still closes its bag last."""
     stages = graph.stop_stages()
     for stage in stages:
         group = [p for p in procs if p.name in stage and p.popen.poll() is None]
         for p in group:
             p.popen.send_signal(signal.SIGINT)
         deadline = time.monotonic() + grace
+        hurry_sent = False
         while idle is not None and any(p.popen.poll() is None for p in group) and time.monotonic() < deadline:
+            if hurried() and not hurry_sent:
+                hurry_sent = True
+                deadline = min(deadline, time.monotonic() + HURRY_GRACE_S)
+                for p in group:
+                    if p.popen.poll() is None:
+                        p.popen.send_signal(signal.SIGINT)
             idle()
         for p in group:
             try:
@@ -382,6 +395,7 @@ class Observed:
     learner: dict[str, float] = field(default_factory=dict)
     diagnostics: dict[str, dict[str, float]] = field(default_factory=dict)
     waiting: dict[str, str] = field(default_factory=dict)  # what each node says it waits for
+    fatal: dict[str, str] = field(default_factory=dict)    # why a node stopped the run (its final counters)
     encoding: Any = None
     positions: Any = None
 
@@ -414,7 +428,12 @@ def make_observer(observed: Observed, namespace: str = "/"):
                 except ValueError:
                     pass
             observed.diagnostics[status.name] = values
-            observed.waiting[status.name] = status.message if status.name != "sm_recorder" else ""
+            if values.get("final") == 1.0:
+                if status.message:
+                    observed.fatal[status.name] = status.message
+                observed.waiting[status.name] = ""
+            else:
+                observed.waiting[status.name] = status.message if status.name != "sm_recorder" else ""
 
     node.create_subscription(DiagnosticArray, topics.METRICS.name,
                              safe(lambda m: observed.metrics.append({**codecs.decode_metrics(m), "_received": time.time()})),
@@ -523,6 +542,8 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
         "status": status,
         "checks": checks,
         "failed_nodes": failed,
+        # each node's own reason for stopping the run, whole (SmNode.fail: the bridge's reason and fix)
+        "failure_reasons": {k: obs.fatal[NODE_NAMES[k]] for k in NODE_NAMES if NODE_NAMES[k] in obs.fatal},
         "stalled": stalled or None,
         "exit_codes": {p.name: p.popen.returncode for p in procs},
         "elapsed_s": round(elapsed, 2),
@@ -550,6 +571,7 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
     }
     if config.get("robot"):
         summary["robot"] = robot_summary(config, sim)
+        summary["robot"]["failure_reason"] = obs.fatal.get(NODE_NAMES["robot"], "")
         if config.get("dry_run"):  # nothing reached the arm: not a completed run
             printed = int(obs.diagnostics.get("sm_explorer", {}).get("sent_commands", 0))
             summary["dry_run"] = {"commands_printed": printed, "sent_to_arm": 0}
@@ -676,17 +698,6 @@ def await_remote_learner(config: dict[str, Any], obs: Observed, idle, timeout: f
         idle()
 
 
-def install_interrupt_handlers() -> None:
-    """SIGINT and SIGTERM raise KeyboardInterrupt once (the run is stopped in order, exit 130);
-    during the stop they are ignored, so the graph is never left half stopped."""
-    def on_signal(signum: int, _frame: Any) -> None:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-
-
 def final_report(summary: dict[str, Any]) -> str:
     """The launcher's last line: every check of summary.json, failed ones with their reason."""
     parts = []
@@ -709,7 +720,173 @@ def run_id(config: dict[str, Any]) -> str:
     return f"{time.strftime('%Y%m%d-%H%M%S')}-{config['world']}-{config['exploration']}-s{config['seed']}"
 
 
+@dataclass
+class Outcome:
+    """How the run ended, as the watch decided it: the summary's status, the nodes to blame."""
+    status: str = "completed"
+    failed: list[str] = field(default_factory=list)
+    stalled: str = ""
+
+
+def wrap(text: str, indent: str = "    ", width: int = 100) -> str:
+    """A long reason on several lines, every word kept (never cut to a width)."""
+    import textwrap
+    return "\n".join(textwrap.wrap(text, width=width, initial_indent=indent, subsequent_indent=indent,
+                                    break_long_words=False, break_on_hyphens=False)) or indent
+
+
+def report_failed_node(p: Proc, obs: Observed, idle) -> None:
+    """A node ended the run: wait (at most FINAL_COUNTERS_WAIT_S) for its final counters, which
+    carry its reason whole, then show the reason (wrapped, never cut) and the end of its log,
+    read only now that the process is gone and its log complete."""
+    await_final_counters([p], obs, idle)
+    reason = obs.fatal.get(NODE_NAMES.get(p.name, ""), "")
+    print(f"[sm-launch] node '{p.name}' exited with code {p.popen.returncode}; stopping the rest."
+          + (f" Its reason:\n{wrap(reason)}" if reason else "")
+          + f"\n[sm-launch] last lines of {p.log}:\n{p.tail()}", file=sys.stderr, flush=True)
+
+
+def start_graph(config: dict[str, Any], run_dir: Path, env: dict[str, str], args: argparse.Namespace,
+                observer, obs: Observed, procs: list[Proc], stop: signals.StopRequest, out: Outcome) -> None:
+    """Start every node but the explorer, wait until the graph is ready (its subscriptions seen,
+    its publishers matched as the nodes report), then start the explorer. A stop request, a dead
+    node or the ready timeout ends the wait; the explorer is then not started."""
+    import rclpy
+    for name in START_ORDER:
+        if name in config["nodes"] and name != "explorer" and not stop.requested:
+            procs.append(start_node(name, config, run_dir, env))
+    present = config["nodes"] + config["remote_nodes"]  # local and remote nodes of the graph
+    need = readiness(present) if "explorer" in config["nodes"] else {}
+    publishers = (launch_checks.publisher_readiness(present, config["namespace"])
+                  if "explorer" in config["nodes"] else {})
+    need, publishers = drop_remapped(need, publishers, config)
+    deadline = time.monotonic() + args.ready_timeout
+    while (need or publishers) and not stop.requested:
+        rclpy.spin_once(observer, timeout_sec=0.1)
+        missing = graph_unready(observer, obs, need, publishers)
+        if not missing or any(p.popen.poll() is not None for p in procs):
+            break
+        if time.monotonic() > deadline:
+            out.failed.append("startup")
+            print(f"[sm-launch] graph not ready after {args.ready_timeout:.0f}s; unmatched subscriptions: "
+                  f"{missing}", file=sys.stderr, flush=True)
+            break
+    if "explorer" in config["nodes"] and not out.failed and not stop.requested:
+        procs.append(start_node("explorer", config, run_dir, env))
+    (run_dir / "pids.json").write_text(json.dumps({p.name: p.popen.pid for p in procs}))
+
+
+def run_is_done(config: dict[str, Any], obs: Observed, procs: list[Proc], now: float, done_since: list) -> bool:
+    """The run reached its end: the learner is done and its last step evaluated (or 10 s passed
+    since it was done), or every process ended, or a robot run without a learner has its explorer
+    finished. ``done_since`` holds the moment the learner was first seen done."""
+    present = config["nodes"] + config["remote_nodes"]
+    explorer = next((p for p in procs if p.name == "explorer"), None)
+    target = int(config["_params"]["explorer"].get("transitions", 0) or 0)
+    collecting = explorer is not None and target > 0 and explorer.popen.poll() is None
+    if "learner" in present and not collecting:
+        learner_done = obs.learner.get("done") == 1.0
+        evaluated = ("evaluator" not in present or
+                     (obs.metrics and obs.metrics[-1].get("step") == obs.learner.get("step")))
+        if learner_done and evaluated:
+            return True
+        if learner_done:  # wait a little for the last evaluation
+            done_since[:] = done_since or [now]
+            return now - done_since[0] > 10
+        return False
+    if all(p.popen.poll() is not None for p in procs):
+        return True
+    # a robot run without a learner (a dry run, a recording): done when the explorer is
+    return bool(config.get("robot")) and explorer is not None and explorer.popen.poll() == 0
+
+
+def watch(config: dict[str, Any], args: argparse.Namespace, observer, obs: Observed, procs: list[Proc],
+          stop: signals.StopRequest, out: Outcome, t0: float) -> None:
+    """Until the run ends: show progress, and decide why it ends (done, a failed node, a stall,
+    the timeout, or a stop request)."""
+    import rclpy
+    next_status, dry_seen, done_since = 0.0, 0, []
+    stall = launch_checks.StallWatch(args.stall_timeout, time.monotonic(),
+                                     tuple(NODE_NAMES[n] for n in config["nodes"] if n in NODE_NAMES))
+    explorer = next((p for p in procs if p.name == "explorer"), None)
+    while not stop.requested:
+        rclpy.spin_once(observer, timeout_sec=0.1)
+        now = time.monotonic()
+        for p in procs:
+            rc = p.popen.poll()
+            if rc is not None and not (p.expected_exit and rc == 0) and p.name not in out.failed:
+                out.failed.append(p.name)
+                report_failed_node(p, obs, lambda: rclpy.spin_once(observer, timeout_sec=0.05))
+        if out.failed:
+            out.status = "failed"
+            return
+        stuck = stall.check(obs.diagnostics, obs.waiting, now)
+        if stuck is not None:
+            out.stalled = stuck[1]
+            out.failed.append(stuck[0])
+            out.status = "stalled"
+            print(f"[sm-launch] stalled: {out.stalled}; stopping the graph", file=sys.stderr, flush=True)
+            return
+        if now >= next_status:
+            print(progress_line(config, obs, now - t0), flush=True)
+            next_status = now + args.status_period
+        if config.get("dry_run") and explorer is not None:  # the commands on the console, not only in the log
+            dry_seen = echo_dry_run(explorer, dry_seen)
+        if run_is_done(config, obs, procs, now, done_since):
+            break
+        if args.timeout and now - t0 > args.timeout:
+            out.status = "timeout"
+            return
+    if stop.requested:
+        return
+    # a remote node's 1 Hz counters: take a fresh set before stopping (this launcher's own nodes
+    # send their final counters as they stop, and those are awaited below)
+    if config["remote_nodes"]:
+        t_end = time.monotonic() + 1.5
+        while time.monotonic() < t_end and not stop.requested:
+            rclpy.spin_once(observer, timeout_sec=0.05)
+
+
+def stop_graph(config: dict[str, Any], observer, obs: Observed, procs: list[Proc], stop: signals.StopRequest,
+               out: Outcome) -> None:
+    """Stop the nodes in order (a signal now hurries the stop, see :func:`stop_all`), take their
+    final counters, and blame every node that did not exit 0."""
+    import rclpy
+    signals_before = stop.count
+
+    def idle() -> None:
+        if rclpy.ok():
+            rclpy.spin_once(observer, timeout_sec=0.05)
+        else:
+            time.sleep(0.05)
+    stop_all(procs, idle=idle, hurried=lambda: stop.count > signals_before)
+    for _ in range(10):  # counters still queued
+        idle()
+    await_final_counters(procs, obs, idle)
+    await_remote_learner(config, obs, idle)
+    for p in procs:
+        rc = p.popen.returncode
+        if rc not in (0, None) and p.name not in out.failed:  # every node exits 0 on SIGINT
+            out.failed.append(p.name)
+
+
+def report(summary: dict[str, Any], config: dict[str, Any], run_dir: Path, failed: list[str]) -> None:
+    f = summary["final"]
+    q_text = ("Q unavailable (no ground truth)" if q_unavailable(config)
+              else f"Q_p {_fmt(f['Q_p'])}  Q_h {_fmt(f['Q_h'])}")
+    print(f"[sm-launch] {summary['status']}: step {f['step']}  loss {_fmt(f['loss'], '.4g')}  {q_text}"
+          f"  transitions {summary['transitions']['collected']}"
+          f"  (discarded {summary['transitions']['discarded']}, rejected {summary['transitions']['rejected']})")
+    print(f"[sm-launch] run directory: {run_dir}")
+    if failed:
+        print(f"[sm-launch] failed node(s): {', '.join(failed)}", file=sys.stderr, flush=True)
+    print(final_report(summary), flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Start, wait until ready, watch, stop, report. SIGINT/SIGTERM are a request the loops check
+    (:mod:`sm_msgs_py.signals`); they never raise inside an rclpy call."""
+    stop = signals.install(kill_after=None)  # the launcher never dies half way: it stops its nodes
     args = parse_args(argv)
     config = resolve(args)
     run_dir = Path(args.run_dir or (REPO_BAGS / run_id(config))).resolve()
@@ -725,144 +902,41 @@ def main(argv: list[str] | None = None) -> int:
     write_commands(config, run_dir, domain)
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException
-
     from rclpy.signals import SignalHandlerOptions
 
-    # Own handlers: SIGINT/SIGTERM interrupt the watch loop, and the context stays valid so the
-    # observer still takes the nodes' final counters while they stop.
+    # rclpy's own handlers would invalidate the context at once; the observer must still take the
+    # nodes' final counters while they stop.
     rclpy.init(args=["sm_launch"], signal_handler_options=SignalHandlerOptions.NO)
-    install_interrupt_handlers()
     obs = Observed()
     observer = make_observer(obs, config["namespace"])
     procs: list[Proc] = []
-    status, failed, stalled = "completed", [], ""
+    out = Outcome()
     t0 = time.monotonic()
     print(f"[sm-launch] run {run_dir}  domain {domain}  discovery {os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}"
           f"  namespace {config['namespace']}  nodes {','.join(config['nodes'])}", flush=True)
     print(f"[sm-launch] to join this graph from another shell: {join_line(domain)}", flush=True)
     try:
-        for name in START_ORDER:
-            if name in config["nodes"] and name != "explorer":
-                procs.append(start_node(name, config, run_dir, env))
-        present = config["nodes"] + config["remote_nodes"]  # local and remote nodes of the graph
-        need = readiness(present) if "explorer" in config["nodes"] else {}
-        publishers = (launch_checks.publisher_readiness(present, config["namespace"])
-                      if "explorer" in config["nodes"] else {})
-        need, publishers = drop_remapped(need, publishers, config)
-        deadline = time.monotonic() + args.ready_timeout
-        while need or publishers:
-            rclpy.spin_once(observer, timeout_sec=0.1)
-            missing = graph_unready(observer, obs, need, publishers)
-            dead = [p.name for p in procs if p.popen.poll() is not None]
-            if not missing or dead:
-                break
-            if time.monotonic() > deadline:
-                failed.append("startup")
-                print(f"[sm-launch] graph not ready after {args.ready_timeout:.0f}s; unmatched subscriptions: "
-                      f"{missing}", file=sys.stderr, flush=True)
-                break
-        if "explorer" in config["nodes"] and not failed:
-            procs.append(start_node("explorer", config, run_dir, env))
-        (run_dir / "pids.json").write_text(json.dumps({p.name: p.popen.pid for p in procs}))
-        next_status = 0.0
-        dry_seen = 0
-        done_since: float | None = None
-        stall = launch_checks.StallWatch(args.stall_timeout, time.monotonic(),
-                                         tuple(launch_checks.NODE_NAMES[n] for n in config["nodes"] if n in launch_checks.NODE_NAMES))
-        while True:
-            rclpy.spin_once(observer, timeout_sec=0.1)
-            now = time.monotonic()
-            for p in procs:
-                rc = p.popen.poll()
-                if rc is not None and not (p.expected_exit and rc == 0) and p.name not in failed:
-                    failed.append(p.name)
-                    print(f"[sm-launch] node '{p.name}' exited with code {rc}; stopping the rest. "
-                          f"Last lines of {p.log}:\n{p.tail()}", file=sys.stderr, flush=True)
-            if failed:
-                status = "failed"
-                break
-            stuck = stall.check(obs.diagnostics, obs.waiting, now)
-            if stuck is not None:
-                stalled = stuck[1]
-                failed.append(stuck[0])
-                status = "stalled"
-                print(f"[sm-launch] stalled: {stalled}; stopping the graph", file=sys.stderr, flush=True)
-                break
-            if now >= next_status:
-                print(progress_line(config, obs, now - t0), flush=True)
-                next_status = now + args.status_period
-            explorer = next((p for p in procs if p.name == "explorer"), None)
-            if config.get("dry_run") and explorer is not None:  # the commands on the console, not only in the log
-                dry_seen = echo_dry_run(explorer, dry_seen)
-            target = int(config["_params"]["explorer"].get("transitions", 0) or 0)
-            collecting = explorer is not None and target > 0 and explorer.popen.poll() is None
-            if "learner" in present and not collecting:
-                learner_done = obs.learner.get("done") == 1.0
-                evaluated = ("evaluator" not in present or
-                             (obs.metrics and obs.metrics[-1].get("step") == obs.learner.get("step")))
-                if learner_done and evaluated:
-                    break
-                if learner_done:  # wait a little for the last evaluation
-                    done_since = done_since or now
-                    if now - done_since > 10:
-                        break
-            elif all(p.popen.poll() is not None for p in procs):
-                break
-            elif config.get("robot") and explorer is not None and explorer.popen.poll() == 0:
-                break  # a robot run without a learner (a dry run, a recording): done when the explorer is
-            if args.timeout and now - t0 > args.timeout:
-                status = "timeout"
-                break
-        # a remote node's 1 Hz counters: take a fresh set before stopping (this launcher's own nodes
-        # send their final counters as they stop, and those are awaited below)
-        if status == "completed" and config["remote_nodes"]:
-            t_end = time.monotonic() + 1.5
-            while time.monotonic() < t_end:
-                rclpy.spin_once(observer, timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        status = "interrupted"
-        print("\n[sm-launch] interrupted; stopping the graph", flush=True)
+        start_graph(config, run_dir, env, args, observer, obs, procs, stop, out)
+        if not out.failed:
+            watch(config, args, observer, obs, procs, stop, out, t0)
+        if stop.requested:
+            out.status = "interrupted"
+            print(f"\n[sm-launch] {signal.Signals(stop.signum).name}: stopping the graph in order "
+                  "(a second signal hurries the stop)", flush=True)
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the stop itself is not interrupted
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-
-        def idle() -> None:
-            if rclpy.ok():
-                rclpy.spin_once(observer, timeout_sec=0.05)
-            else:
-                time.sleep(0.05)
-        stop_all(procs, idle=idle)
-        for _ in range(10):  # counters still queued
-            idle()
-        await_final_counters(procs, obs, idle)
-        await_remote_learner(config, obs, idle)
-        for p in procs:
-            rc = p.popen.returncode
-            if rc not in (0, None) and p.name not in failed:  # every node exits 0 on SIGINT
-                failed.append(p.name)
+        stop_graph(config, observer, obs, procs, stop, out)
         elapsed = time.monotonic() - t0
         try:
             observer.destroy_node()
         finally:
             rclpy.try_shutdown()
-    if failed and status == "completed":
-        status = "failed"
-    summary = write_outputs(config, run_dir, obs, procs, status, failed, elapsed, stalled)
-    status = summary["status"]
-    f = summary["final"]
-    q_text = ("Q unavailable (no ground truth)" if q_unavailable(config)
-              else f"Q_p {_fmt(f['Q_p'])}  Q_h {_fmt(f['Q_h'])}")
-    print(f"[sm-launch] {status}: step {f['step']}  loss {_fmt(f['loss'], '.4g')}  {q_text}"
-          f"  transitions {summary['transitions']['collected']}"
-          f"  (discarded {summary['transitions']['discarded']}, rejected {summary['transitions']['rejected']})")
-    print(f"[sm-launch] run directory: {run_dir}")
-    if failed:
-        print(f"[sm-launch] failed node(s): {', '.join(failed)}", file=sys.stderr, flush=True)
-    print(final_report(summary), flush=True)
-    if failed:
+    if out.failed and out.status == "completed":
+        out.status = "failed"
+    summary = write_outputs(config, run_dir, obs, procs, out.status, out.failed, elapsed, out.stalled)
+    report(summary, config, run_dir, out.failed)
+    if out.failed:
         return 1
-    return {"interrupted": 130, "timeout": 2, "incomplete": 3}.get(status, 0)
+    return {"interrupted": 130, "timeout": 2, "incomplete": 3}.get(summary["status"], 0)
 
 
 if __name__ == "__main__":

@@ -41,7 +41,7 @@ from typing import Any, Iterable, Optional, Sequence
 
 import numpy as np
 
-from sm_msgs_py import codecs, topics
+from sm_msgs_py import codecs, signals, topics
 from sm_msgs_py.bag import BagDamagedWarning, BagReader, bag_files
 from sm_msgs_py.errors import ContractError
 
@@ -159,6 +159,7 @@ def load_bags(bag_paths: Iterable) -> BagContents:
         reports.append(report)
         counters = {t: 0 for t in READ_TOPICS}
         for m in reader.messages(in_bag, decode=False):
+            signals.raise_if_requested()     # Ctrl-C while reading: between two messages
             name = in_bag[m.topic]
             index = counters[name]
             counters[name] += 1
@@ -402,14 +403,16 @@ def replay(bag_paths, out_dir, steps: int, seed: int = 0, dim_h: int = 3, activa
         remaining = max(0, steps - trainer.step_count)
         if remaining:
             trainer.train(sources, n_steps=remaining, callback=callback, progress=progress,
-                          eval_every=eval_every)
+                          eval_every=eval_every, should_stop=signals.requested)
+        if signals.requested():  # the loop ended between two steps: keep the last periodic checkpoint
+            raise signals.Interrupted("stopped")
         if state["eval_step"] != trainer.step_count:
             evaluate(trainer, trainer.step_count, trainer.last_loss)
         if state["ckpt_step"] != trainer.step_count:
             trainer.save(ckpt)
             state["ckpt_step"] = trainer.step_count
-    except KeyboardInterrupt:
-        # The trainer may be mid-step: keep the last periodic checkpoint, which --resume continues.
+    except signals.Interrupted:
+        # Keep the last periodic checkpoint, which --resume continues (as an uninterrupted run).
         interrupted = True
         error = "interrupted"
     except TrainingDivergedError as exc:
@@ -529,6 +532,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    signals.install()  # SIGINT/SIGTERM: a request the loops check (sm_msgs_py/signals.py)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="[sm-replay] %(levelname)s %(message)s")
     # Both are logged already: one line per problem is enough.
@@ -545,6 +549,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except TrainingDivergedError as exc:
         print(f"sm-replay: training diverged: {exc}", file=sys.stderr)
         return 1
+    except signals.Interrupted:
+        print("sm-replay: interrupted while reading the bags; nothing was trained or written", file=sys.stderr)
+        return 130
 
     def fmt(x):
         return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.4g}"

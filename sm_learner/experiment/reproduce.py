@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sm_msgs_py import signals
 from sm_sim import Exploration, make_world
 
 from ..data import TransitionData
@@ -195,6 +196,7 @@ def _collect(case: Case, seed: int, progress: Progress):
     """Datasets, probe grids, positions and the probe states MM visits, one per member."""
     datasets, grids, positions, visited, discards = [], [], [], [], []
     for r, k in case.members:
+        signals.raise_if_requested()         # Ctrl-C while collecting: between two datasets
         w = make_world(case.world, seed + k)
         batch = Exploration(w, r, seed + k).collect(case.transitions)
         datasets.append(TransitionData.from_batch(batch))
@@ -274,7 +276,9 @@ def run_case(case: Case, out: Path, seed: int, progress: Progress, device: str |
         evaluate(trainer, 0, trainer.last_loss)
     remaining = case.steps - trainer.step_count
     if remaining > 0:
-        trainer.train(datasets, n_steps=remaining, callback=callback, progress=False, eval_every=case.eval_every)
+        trainer.train(datasets, n_steps=remaining, callback=callback, progress=False, eval_every=case.eval_every,
+                      should_stop=signals.requested)
+        signals.raise_if_requested()         # stopped between two steps: the last evaluation's checkpoint stays
     if trainer.step_count % case.eval_every:
         evaluate(trainer, trainer.step_count, trainer.last_loss)
     for h in histories.values():
@@ -474,9 +478,10 @@ def _run_children(cases: list[Case], out: Path, mode: str, seed: int, trials: in
     pending, running, failed = list(cases), {}, []
     try:
         _supervise(pending, running, failed, out, mode, seed, trials, device, resume, jobs, threads, scale)
-    except KeyboardInterrupt:
+    except signals.Interrupted:
         for proc in running.values():        # children have their own sessions: stop them here
-            proc.send_signal(signal.SIGINT)
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
         for proc in running.values():
             proc.wait()
         raise
@@ -506,15 +511,17 @@ def _supervise(pending, running, failed, out, mode, seed, trials, device, resume
             cmd = part_command(c, out, mode, seed, trials, device, resume, threads, scale)
             # Its own session: on a shared machine with autogroup scheduling each part then gets
             # a process's share of the CPU, as the ROS nodes that launchers start do.
-            running[f"{c.name}/{c.tag}"] = subprocess.Popen(cmd, start_new_session=True)
+            with signals.spawn_blocked():    # a stop sent while the part imports waits for its handlers
+                running[f"{c.name}/{c.tag}"] = subprocess.Popen(cmd, start_new_session=True)
         time.sleep(0.5)
+        signals.raise_if_requested()
         for name, proc in list(running.items()):
             if proc.poll() is not None:
                 del running[name]
                 if proc.returncode != 0:
                     failed.append(f"{name} (exit {proc.returncode})")
                     if proc.returncode == 130:
-                        raise KeyboardInterrupt
+                        raise signals.Interrupted(f"{name} was interrupted")
 
 
 def run(case_names: list[str] | None = None, out: Path | str = "runs/reproduce", mode: str = "default",
@@ -575,6 +582,7 @@ def default_jobs() -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    signals.install()  # SIGINT/SIGTERM: a request the loops check (sm_msgs_py/signals.py)
     ap = argparse.ArgumentParser(
         description="Reproduce the paper's experiments: discrete world and arm x MTM/MM/MMT, the RGB camera "
                     "(dim_H 25 and 3), SELU vs ReLU; 10 trials per case, batched; resumes when run again.",
@@ -622,7 +630,7 @@ def main(argv: list[str] | None = None) -> int:
     except RuntimeError as exc:
         print(f"sm-reproduce: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except signals.Interrupted:
         print("sm-reproduce: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
     if args.summary == "all":

@@ -170,9 +170,8 @@ class ExplorerNode(SmNode):
         if verdict and self.dry_run and self._controller.controller is None:
             self.get_logger().warning(f"dry run: {verdict}")
         elif verdict:
-            self.get_logger().fatal(f"refusing to start: {verdict}")
             self.done = True
-            self.finish(2)
+            self.fail(f"refusing to start: {verdict}", 2)
             return False
         else:
             self.get_logger().info(f"controller {self._controller.controller}: position interface, joints as "
@@ -197,9 +196,8 @@ class ExplorerNode(SmNode):
             return self.dry_run
         refusal = self.motion.check_start(self.robot_pose, self.robot["start_tolerance"], self.desc.joint_names)
         if refusal:
-            self.get_logger().fatal(f"refusing to start: {refusal}")
             self.done = True
-            self.finish(2)
+            self.fail(f"refusing to start: {refusal}", 2)
             return False
         self.get_logger().info("start pose inside the box: " + ", ".join(
             f"{n}={v:.4f}" for n, v in zip(self.desc.joint_names, self.robot_pose)))

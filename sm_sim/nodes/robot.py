@@ -177,11 +177,11 @@ class RobotBridgeNode(SmNode):
         if self._stopping_since is not None:
             return
         if self.fail_after and self.pairer.consecutive_failures >= self.fail_after and self.exit_code == 0:
-            self.get_logger().fatal(f"stopping: the last {self.pairer.consecutive_failures} samples all failed: "
-                                    + self.pairer.diagnosis())
             self._publish_status(force=True)
             self._stopping_since = time.monotonic()
-            self.finish(3)      # SmNode.shutdown sends the final counters once the launcher can hear them
+            # SmNode.shutdown sends the final counters (the reason with them) once the launcher can hear them
+            self.fail(f"stopping: the last {self.pairer.consecutive_failures} samples all failed: "
+                      + self.pairer.diagnosis(), 3)
             return
         for t in self.pairer.pop_transitions():
             if self.held_out is not None:

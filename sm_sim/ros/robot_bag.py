@@ -19,7 +19,7 @@ from typing import Any, Iterable, Optional
 
 import numpy as np
 
-from sm_msgs_py import codecs
+from sm_msgs_py import codecs, signals
 from sm_msgs_py.bag import BagDamagedWarning, BagReader, bag_files
 from sm_msgs_py.errors import ContractError
 
@@ -146,6 +146,7 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BagDamagedWarning)
         for m in reader.messages(topics=list(want), decode=False):
+            signals.raise_if_requested()     # Ctrl-C while pairing: between two messages
             newest = m.log_time_ns if newest is None else max(newest, m.log_time_ns)
             heapq.heappush(heap, (m.log_time_ns, seq, m))   # seq: equal times keep file order
             seq += 1

@@ -1,5 +1,10 @@
-"""Publish malformed messages on every topic a node subscribes to, then good motor commands."""
+"""Publish malformed messages on every topic a node subscribes to, then good motor commands.
+
+Usage: garbage_pub.py GOOD_PAIRS [READERS_JSON]. READERS_JSON maps a topic to the subscriptions
+its publisher must have matched before anything is sent (default 1 each): a count of one could be
+the test's own reader, and a node matched later would miss its (volatile) garbage."""
 import array
+import json
 import math
 import sys
 import time
@@ -10,7 +15,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray
 
 from sm_msgs_py import codecs, topics
-from proc_node import serve_until_signal, wait_matched
+from proc_node import serve_until_signal
 
 
 def garbage():
@@ -60,7 +65,12 @@ def main() -> None:
     for topic, msg in msgs:
         if (topic, type(msg)) not in pubs:
             pubs[(topic, type(msg))] = node.create_publisher(type(msg), topic, CONTRACT_QOS[topic])
-    wait_matched(node, pubs.values(), timeout=30)
+    readers = json.loads(sys.argv[2]) if len(sys.argv) > 2 else {}
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and any(p.get_subscription_count() < readers.get(t, 1)
+                                              for (t, _), p in pubs.items()):
+        rclpy.spin_once(node, timeout_sec=0.05)
+    print("matched", {t: p.get_subscription_count() for (t, _), p in pubs.items()}, flush=True)
     time.sleep(0.5)
     for topic, msg in msgs:
         pubs[(topic, type(msg))].publish(msg)
