@@ -54,7 +54,8 @@ NODES: tuple[NodeSpec, ...] = (
              (),  # its inputs are the arm's own topics (command, joint states, sensor), named in its config
              "the robot bridge: pairs a real arm's joint states and sensor into transitions"),
     NodeSpec("learner", "sm_learner", "sm_learner.nodes.learner", "sm-learner", 2,
-             (t.ENCODING, t.LEARNER_STATUS, t.DIAGNOSTICS), (t.WORLD_DESCRIPTION, t.PROBE_MOTOR, t.TRANSITIONS),
+             (t.ENCODING, t.LEARNER_STATUS, t.DIAGNOSTICS),
+             (t.WORLD_DESCRIPTION, t.PROBE_MOTOR, t.TRANSITIONS, t.SIMULATOR_STATUS),
              "trains the siamese network on transitions; publishes the probe grid's encoding h",
              progress=("received", "step"), ready=(t.ENCODING, t.LEARNER_STATUS)),
     NodeSpec("evaluator", "sm_evaluator", "sm_learner.nodes.evaluator", "sm-evaluator", 2,

@@ -29,7 +29,7 @@ import sys
 import threading
 import time
 import traceback
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -46,6 +46,7 @@ from rclpy.duration import Duration  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.publisher import Publisher  # noqa: E402
+from rclpy.qos import ReliabilityPolicy  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
 from . import codecs, graph, topics  # noqa: E402
@@ -177,6 +178,48 @@ class CountingPublisher(Publisher):
     def publish(self, msg: Any) -> None:
         super().publish(msg)
         self.published += 1
+
+
+class HeldPublisher(CountingPublisher):
+    """A latest-value writer (reliable, depth 1) that never overwrites a value some matched reader
+    has not acknowledged yet: the new value waits here, in order, and goes out once every reader
+    has the previous one (:meth:`flush`, from the node's timer).
+
+    Why: with depth 1 a reader cut off by a link outage (still matched, not acknowledging) lost
+    every value published meanwhile; the bag of a two-host run then lacked points of the learning
+    curve. Depth 1 stays on the wire, so a late joiner still gets the latest value written, at
+    once, and alone. Local readers acknowledge within a few milliseconds, so nothing waits in
+    normal running. At most ``HOLD_LIMIT`` values wait; beyond that the oldest waiting value is
+    superseded and counted (``superseded.<topic>``); ``held.<topic>`` is what waits now."""
+
+    HOLD_LIMIT = 256
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.held: deque = deque()
+        self.superseded = 0
+        self._hold_lock = threading.Lock()
+        self.on_hold: Callable[[], None] | None = None  # the node starts its flush timer
+
+    def publish(self, msg: Any) -> None:
+        with self._hold_lock:
+            self.held.append(msg)
+            if len(self.held) > self.HOLD_LIMIT:
+                self.held.popleft()
+                self.superseded += 1
+            waiting = self._flush_locked()
+        if waiting and self.on_hold is not None:
+            self.on_hold()
+
+    def flush(self) -> int:
+        """Write what waits, one value per acknowledgement; returns how many still wait."""
+        with self._hold_lock:
+            return self._flush_locked()
+
+    def _flush_locked(self) -> int:
+        while self.held and self.wait_for_all_acked(Duration(seconds=0)):
+            super().publish(self.held.popleft())
+        return len(self.held)
 
 
 _UNCOUNTED = ("/parameter_events", "/rosout")
@@ -312,14 +355,36 @@ class SmNode(Node):
                 handler(p.value)
 
     def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any, **kwargs: Any) -> Publisher:
-        """Every publisher of a project node counts its messages (``published.<topic>``)."""
-        kwargs.setdefault("publisher_class", CountingPublisher)
+        """Every publisher of a project node counts its messages (``published.<topic>``); a
+        reliable depth-1 one (the latest-value and latched topics) holds a value back while a
+        reader has not acknowledged the previous one (:class:`HeldPublisher`)."""
+        latest = (getattr(qos_profile, "depth", 0) == 1
+                  and getattr(qos_profile, "reliability", None) == ReliabilityPolicy.RELIABLE)
+        kwargs.setdefault("publisher_class", HeldPublisher if latest else CountingPublisher)
         pub = super().create_publisher(msg_type, topic, qos_profile, **kwargs)
         if isinstance(pub, CountingPublisher) and not pub.topic_name.startswith(_UNCOUNTED):
             if not hasattr(self, "_counted"):
                 self._counted = []
             self._counted.append(pub)
+        if isinstance(pub, HeldPublisher):
+            if getattr(self, "_flush_timer", None) is None:   # made here (the node's own thread), idle
+                self._flush_timer = self.create_timer(0.01, self.flush_held)
+                self._flush_timer.cancel()
+            pub.on_hold = self._start_flushing
         return pub
+
+    def _start_flushing(self) -> None:
+        """A value waits for an acknowledgement: flush every 10 ms until nothing waits (any thread)."""
+        if self._flush_timer.is_canceled():
+            self._flush_timer.reset()
+
+    def flush_held(self) -> int:
+        """Write what the held publishers can; returns how many values still wait."""
+        waiting = sum(p.flush() for p in getattr(self, "_counted", []) if isinstance(p, HeldPublisher))
+        timer = getattr(self, "_flush_timer", None)
+        if not waiting and timer is not None:
+            timer.cancel()
+        return waiting
 
     def counters(self) -> dict[str, float]:
         """Node-specific counters; subclasses extend."""
@@ -351,6 +416,9 @@ class SmNode(Node):
         for pub in self._counted:
             values[topic_key("published", pub.topic_name)] = pub.published
             values[topic_key("matched", pub.topic_name)] = pub.get_subscription_count()
+            if isinstance(pub, HeldPublisher) and (pub.held or pub.superseded):
+                values[topic_key("held", pub.topic_name)] = len(pub.held)
+                values[topic_key("superseded", pub.topic_name)] = pub.superseded
         for topic, n in list(self.sequences.gaps.items()):
             values[topic_key("gaps", topic)] = n
         for topic, n in list(self.sequences.missed_before_first.items()):
@@ -441,6 +509,9 @@ class SmNode(Node):
             self.close()
         finally:
             self._await_diagnostics_reader(ack_timeout, hurry)
+            deadline = time.monotonic() + ack_timeout   # values held for a slow reader go out first
+            while self.flush_held() and time.monotonic() < deadline and not hurry():
+                time.sleep(0.005)
             self.publish_diagnostics(final=True)
             deadline = time.monotonic() + ack_timeout
             for pub in self._counted:

@@ -130,6 +130,52 @@ def test_latest_status_and_encoding_reach_a_late_joiner_and_volatile_subscribers
         reap(procs)
 
 
+def test_a_probe_grid_that_arrives_after_the_last_step_still_gets_the_final_encoding(tmp_path):
+    """The cause of the late-joiner test's one failure (the late encoding subscriber got nothing):
+    with 30 steps the learner can finish before the simulator's latched probe grid reaches it on
+    a busy machine, and it then published no encoding at all (only at evaluations, and at done
+    only if that step was not reported yet). Now the final encoding follows the probe grid."""
+    import numpy as np
+    from std_msgs.msg import String
+    ns = "lateprobe"
+    learner = start(["-m", "sm_learner.nodes.learner", "--ros-args", "-r", f"__ns:=/{ns}", "-p", "steps:=30",
+                     "-p", "warmup:=100", "-p", "eval_every:=10", "-p", "checkpoint:=''"], tmp_path / "learner.log")
+    rclpy.init()
+    node = rclpy.create_node("test_late_probe", namespace=ns)
+    try:
+        world = node.create_publisher(String, topics.WORLD_DESCRIPTION.name, topics.LATCHED_QOS)
+        probe = node.create_publisher(Float32MultiArray, topics.PROBE_MOTOR.name, topics.LATCHED_QOS)
+        trans = node.create_publisher(Float32MultiArray, topics.TRANSITIONS.name, topics.STREAM_QOS)
+        status, encodings = [], []
+        node.create_subscription(DiagnosticArray, topics.LEARNER_STATUS.name,
+                                 lambda m: status.append(codecs.decode_metrics(m)), topics.LEARNER_STATUS.subscription_qos())
+        node.create_subscription(Float32MultiArray, topics.ENCODING.name,
+                                 lambda m: encodings.append(codecs.decode_matrix(m, "probe", "encoding")),
+                                 topics.ENCODING.subscription_qos())
+        world.publish(codecs.encode_world_description(dict(
+            world="discrete", joint_names=["m1", "m2", "m3"], motor_low=[0.0, 0.0, 0.0], motor_high=[4.0, 4.0, 4.0],
+            sensation_kind="abstract", sensation_size=4, seed=0)))
+        deadline = time.monotonic() + 60
+        while trans.get_subscription_count() < 1:
+            rclpy.spin_once(node, timeout_sec=0.05)
+            assert time.monotonic() < deadline, "the learner never subscribed"
+        rng = np.random.default_rng(0)
+        trans.publish(codecs.encode_transitions(*(rng.uniform(0, 4, (200, w)).astype(np.float32) for w in (3, 4, 3, 4))))
+        while not (status and status[-1].get("done") == 1.0):
+            rclpy.spin_once(node, timeout_sec=0.05)
+            assert time.monotonic() < deadline + 60, (status[-3:], (tmp_path / "learner.log").read_text()[-2000:])
+        assert status[-1]["step"] == 30 and not encodings   # no probe grid yet: nothing to encode
+        probe.publish(codecs.encode_matrix(rng.uniform(0, 4, (8, 3)), "probe", "motor"))
+        while not encodings:
+            rclpy.spin_once(node, timeout_sec=0.05)
+            assert time.monotonic() < deadline + 120, (tmp_path / "learner.log").read_text()[-2000:]
+        assert encodings[0].shape == (8, 3)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        reap([learner])
+
+
 def test_a_node_binds_itself_to_its_launcher_without_preexec_fn(tmp_path):
     """The launcher starts nodes without preexec_fn; each node binds itself (PR_SET_PDEATHSIG)
     before rclpy.init, so a launcher killed with SIGKILL still takes its nodes with it."""

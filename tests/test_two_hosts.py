@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -73,43 +73,45 @@ def _start_in(ns: str, args: list[str], log: Path) -> subprocess.Popen:
                             stdout=open(log, "wb"), stderr=subprocess.STDOUT, start_new_session=True)
 
 
-def test_link_down_mid_run_loses_no_transition(tmp_path, two_hosts):
+OUTAGE_S = 4.0
+
+
+def test_link_down_mid_run_loses_nothing_and_the_run_completes(tmp_path, two_hosts):
+    """The link goes down for 4 s while transitions stream and the learner trains on the other
+    host: every transition arrives afterwards, and so does every encoding and status the remote
+    learner published meanwhile (its latest-value writers hold what an unacknowledging reader has
+    not got yet), so the bag is complete and the robot side ends 'completed', exit 0."""
     a, b, dev_a = two_hosts
     domain = os.environ["ROS_DOMAIN_ID"]
-    learner = _start_in(a, ["-m", "sm_learner.nodes.learner", "--ros-args", "-p", "steps:=1000000000",
+    learner = _start_in(a, ["-m", "sm_learner.nodes.learner", "--ros-args", "-p", "steps:=8000",
                             "-p", "warmup:=500", "-p", "eval_every:=200"], tmp_path / "learner.log")
     run_dir, log = tmp_path / "robot", tmp_path / "robot.log"
     robot = _start_in(b, ["-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir), "--status-period", "0.5",
-                          "--domain-id", domain, "--discovery", "SUBNET", "--nodes", "recorder,simulator,explorer",
-                          "--wait-for", "learner", "--transitions", "10000", "-p", "explorer.rate=4000"], log)
+                          "--domain-id", domain, "--discovery", "SUBNET", "--nodes", "recorder,simulator,evaluator,explorer",
+                          "--wait-for", "learner", "--transitions", "10000", "--steps", "8000",
+                          "-p", "explorer.rate=4000"], log)
     procs = [robot, learner]
     try:
-        # exploring has started across the link: then cut it for 3 s
-        assert wait_for(lambda: any(f"transitions {n}" in log.read_text(errors="replace") for n in
-                                    ("1", "2", "3", "4", "5", "6", "7", "8", "9")), 240, 0.2), log.read_text()
+        # the learner trains across the link: then cut it
+        assert wait_for(lambda: re.search(r"step [1-9]\d*/", log.read_text(errors="replace")), 240, 0.2), \
+            log.read_text()[-3000:]
         _ip("-n", a, "link", "set", dev_a, "down")
-        time.sleep(3.0)
+        time.sleep(OUTAGE_S)
         _ip("-n", a, "link", "set", dev_a, "up")
-        pids = json.loads((run_dir / "pids.json").read_text())
-
-        def explorer_done() -> bool:
-            try:
-                os.kill(pids["explorer"], 0)
-            except ProcessLookupError:
-                return True
-            return False
-        assert wait_for(explorer_done, 180, 0.5), log.read_text()[-3000:]
-        time.sleep(3.0)  # the link is back: let retransmissions arrive
-        robot.send_signal(signal.SIGINT)
-        rc = robot.wait(timeout=120)
+        rc = robot.wait(timeout=300)     # it ends by itself when the remote learner is done
     finally:
         reap(procs)
     text = log.read_text(errors="replace")
     summary = json.loads((run_dir / "summary.json").read_text())
-    check = summary["checks"]["transitions_complete"]
-    print(f"link down 3 s mid-run: {check}")
-    assert rc == 130, text[-3000:]
-    assert check["collected"] == 10000
-    # reliable QoS recovers: every transition reached the learner on the other host, in sequence
-    assert check["status"] == "ok", (check, text[-2000:], (tmp_path / "learner.log").read_text()[-2000:])
-    assert check["received_by_learner"] == 10000 and check["gaps"] == 0
+    checks = summary["checks"]
+    print(f"link down {OUTAGE_S:g} s mid-run: {checks['transitions_complete']}; {checks['bag_complete']['detail']}")
+    assert rc == 0 and summary["status"] == "completed", (rc, summary["status"], text[-3000:],
+                                                           (tmp_path / "learner.log").read_text()[-2000:])
+    tr = checks["transitions_complete"]
+    assert tr["status"] == "ok" and tr["collected"] == 10000 and tr["received_by_learner"] == 10000 and tr["gaps"] == 0
+    bag = checks["bag_complete"]
+    assert bag["status"] == "ok" and not bag["gaps"], bag
+    # the learner's points of the learning curve, all in the bag (published during the outage too)
+    for topic in ("/sm/encoding", "/sm/learner/status"):
+        assert bag["recorded"][topic] >= bag["published"][topic] > 8000 // 200 // 2, (topic, bag)
+    assert summary["final"]["step"] == 8000

@@ -185,6 +185,9 @@ def recorder_report(bag_path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     return summary, {k: json.loads(v) for k, v in meta.items()}
 
 
+HELD_LIMIT_TEXT = "256 newer values"
+
+
 def check_bag(present: list[str], bag_path: Path, diagnostics: Mapping[str, Mapping[str, float]],
               namespace: str = "/") -> dict[str, Any]:
     """Every message the graph's nodes published is in the bag, or the bag says it missed it
@@ -233,6 +236,16 @@ def judge_bag(bag_path: Path, summary: Mapping[str, Any], report: Mapping[str, A
                     not_recorded[f"{topic}|{node}"] = missed
                 continue
             published[topic] = published.get(topic, 0) + n
+        # a latest-value writer holds a value while a reader has not acknowledged the previous one
+        # (sm_msgs_py.node.HeldPublisher): one still held, or superseded, never reached anybody
+        for topic, n in per_topic(values, "superseded").items():
+            if n:
+                problems.append(f"{topic} from {node}: {int(n)} value(s) superseded unsent (a reader did not "
+                                f"acknowledge for {HELD_LIMIT_TEXT})")
+        for topic, n in per_topic(values, "held").items():
+            if n:
+                problems.append(f"{topic} from {node}: {int(n)} value(s) still held back unsent when it stopped "
+                                "(a reader did not acknowledge)")
     not_asked = sorted(t for t in published if t not in wanted)
     for topic, n in sorted(published.items()):
         if topic not in wanted:
@@ -299,10 +312,13 @@ def gaps_by_node(diagnostics: Mapping[str, Mapping[str, float]]) -> dict[str, di
 
 def run_checks(present: list[str], obs_final: Mapping[str, Any], n_metrics: int, bag_path: Path,
                diagnostics: Mapping[str, Mapping[str, float]], namespace: str = "/",
-               remote: tuple[str, ...] = ()) -> dict[str, dict[str, Any]]:
+               remote: tuple[str, ...] = (),
+               at_recorder_stop: Mapping[str, Mapping[str, float]] | None = None) -> dict[str, dict[str, Any]]:
+    """``at_recorder_stop``: remote nodes' counters when the recorder was asked to stop (what
+    they published after it cannot be in the bag); the bag is judged against those."""
     return {"metrics_present": check_metrics(present, obs_final, n_metrics),
             "transitions_complete": check_transitions(present, diagnostics, namespace, remote),
-            "bag_complete": check_bag(present, bag_path, diagnostics, namespace)}
+            "bag_complete": check_bag(present, bag_path, {**diagnostics, **(at_recorder_stop or {})}, namespace)}
 
 
 def failed_checks(checks: Mapping[str, Mapping[str, Any]]) -> list[str]:

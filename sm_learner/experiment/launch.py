@@ -358,7 +358,8 @@ def start_node(name: str, config: dict[str, Any], run_dir: Path, env: dict[str, 
 HURRY_GRACE_S = 3.0
 
 
-def stop_all(procs: list[Proc], grace: float = 15.0, idle=None, hurried=lambda: False) -> None:
+def stop_all(procs: list[Proc], grace: float = 15.0, idle=None, hurried=lambda: False,
+             before_stage=lambda stage: None) -> None:
     """SIGINT the nodes stage by stage, upstream first (the explorer, then the simulator, which
     publishes its last partial batch, then learner and evaluator, the recorder last, so it keeps
     the final messages); SIGKILL any that outlive ``grace``. ``idle()`` runs while waiting (the
@@ -367,6 +368,7 @@ def stop_all(procs: list[Proc], grace: float = 15.0, idle=None, hurried=lambda: 
     ``HURRY_GRACE_S``; the order stays, so the recorder still closes its bag last."""
     stages = graph.stop_stages()
     for stage in stages:
+        before_stage(stage)
         group = [p for p in procs if p.name in stage and p.popen.poll() is None]
         for p in group:
             p.popen.send_signal(signal.SIGINT)
@@ -396,6 +398,9 @@ class Observed:
     diagnostics: dict[str, dict[str, float]] = field(default_factory=dict)
     waiting: dict[str, str] = field(default_factory=dict)  # what each node says it waits for
     fatal: dict[str, str] = field(default_factory=dict)    # why a node stopped the run (its final counters)
+    # remote nodes' counters as they were when the recorder was asked to stop: what they published
+    # later (a remote learner's 1 Hz diagnostics go on) cannot be in the bag
+    at_recorder_stop: dict[str, dict[str, float]] = field(default_factory=dict)
     encoding: Any = None
     positions: Any = None
 
@@ -535,7 +540,8 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
     checkpoint_param = str(config["_params"]["learner"].get("checkpoint") or "")
     present = config["nodes"] + config.get("remote_nodes", [])
     checks = launch_checks.run_checks(present, final, len(obs.metrics), bag_path, obs.diagnostics,
-                                      config.get("namespace", "/"), tuple(config.get("remote_nodes", [])))
+                                      config.get("namespace", "/"), tuple(config.get("remote_nodes", [])),
+                                      obs.at_recorder_stop)
     if status == "completed" and launch_checks.failed_checks(checks):
         status = "incomplete"  # it ran to the end, but a check failed: never reported as success
     summary = {
@@ -859,7 +865,12 @@ def stop_graph(config: dict[str, Any], observer, obs: Observed, procs: list[Proc
             rclpy.spin_once(observer, timeout_sec=0.05)
         else:
             time.sleep(0.05)
-    stop_all(procs, idle=idle, hurried=lambda: stop.count > signals_before)
+    remote = {NODE_NAMES[n] for n in config.get("remote_nodes", []) if n in NODE_NAMES}
+
+    def before_stage(stage) -> None:
+        if "recorder" in stage:
+            obs.at_recorder_stop = {n: dict(v) for n, v in obs.diagnostics.items() if n in remote}
+    stop_all(procs, idle=idle, hurried=lambda: stop.count > signals_before, before_stage=before_stage)
     for _ in range(10):  # counters still queued
         idle()
     await_final_counters(procs, obs, idle)

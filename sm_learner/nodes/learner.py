@@ -12,6 +12,7 @@ from that file (weights, optimiser, schedule, normalisation, RNG state).
 from __future__ import annotations
 
 import collections
+import math
 import os
 import threading
 import time
@@ -83,10 +84,12 @@ class LearnerNode(SmNode):
         self.buffer: ReplayBuffer | None = None
         self.trainer: Trainer | None = None
         self.received = 0
+        self.source_published = 0  # transitions the source (simulator, bridge) reports published
         self.last_loss = float("nan")
         self.done = False
         self._rate = 0.0
         self._reported_step = -1
+        self._encoded_step = -1  # the step of the last published encoding
         self._stop = threading.Event()
         # The executor's thread (callbacks, diagnostics timer) and the training thread share the
         # probe grid and the received count: both under this lock. The queue is a deque (atomic
@@ -101,6 +104,10 @@ class LearnerNode(SmNode):
                                  self.guarded(topics.PROBE_MOTOR.name, self.on_probe), topics.LATCHED_QOS)
         self.create_subscription(Float32MultiArray, topics.TRANSITIONS.name,
                                  self.guarded(topics.TRANSITIONS.name, self.on_transitions), topics.STREAM_QOS)
+        # the source's counters only (no ground truth): are transitions still on their way?
+        self.create_subscription(DiagnosticArray, topics.SIMULATOR_STATUS.name,
+                                 self.guarded(topics.SIMULATOR_STATUS.name, self.on_source_status),
+                                 topics.SIMULATOR_STATUS.qos)
         self.thread = threading.Thread(target=self._train_loop, name="sm_learner_train", daemon=True)
         self.thread.start()
 
@@ -157,6 +164,21 @@ class LearnerNode(SmNode):
         with self._lock:
             self.received += len(batch)
 
+    def on_source_status(self, msg: DiagnosticArray) -> None:
+        published = codecs.decode_metrics(msg).get("published")
+        if published is not None and math.isfinite(published):
+            self.source_published = max(self.source_published, int(published))
+
+    def not_received(self) -> str:
+        """'' when every transition the source reports published arrived; else what is missing:
+        a remote learner whose link was down may reach its steps before the rest is resent."""
+        with self._lock:
+            behind = self.source_published - self.received
+        if behind <= 0:
+            return ""
+        return (f"{behind} of the {self.source_published} transitions the source reports published were not "
+                f"received (still unacknowledged, e.g. a link that was down): they were not trained on")
+
     # ------------------------------------------------------------------ training thread
     def _drain(self) -> None:
         while self.queue:
@@ -198,11 +220,17 @@ class LearnerNode(SmNode):
                 if step >= self.steps or self.trainer.stopped.all():
                     if not self.done:
                         self.done = True
-                        # the status says done; the encoding is only new if this step was not reported yet
-                        self._report(encoding=self._reported_step != step)
-                        self.get_logger().info(f"done: step {step}, loss {self.last_loss:.4g}")
+                        self._report(encoding=self._encoded_step != step)  # the status says done
+                        missing = self.not_received()
+                        done = f"done: step {step}, loss {self.last_loss:.4g}, {self.received} transitions received"
+                        if missing:
+                            self.get_logger().warning(f"{done}; {missing}")
+                        else:
+                            self.get_logger().info(done)
                         if self.exit_when_done:
                             self.finish(0)
+                    elif self._encoded_step != step:
+                        self._publish_encoding()  # the probe grid came only after the last step
                     time.sleep(0.05)
                     continue
                 chunk = min(self.eval_every - step % self.eval_every, 20, self.steps - step)
@@ -238,10 +266,21 @@ class LearnerNode(SmNode):
             self.rejections.reject(topics.PROBE_MOTOR.name, ContractError(
                 "layout.dim[motor].size", probe.shape[1], f"the motor has {tr.motor_dim} components"))
             probe = None
-        if encoding and probe is not None:
-            self.pub_encoding.publish(codecs.encode_matrix(tr.encode(probe), "probe", "encoding"))
+        if encoding:
+            self._publish_encoding(probe)
         if self.checkpoint and step > 0:
             tr.save(self.checkpoint)
+
+    def _publish_encoding(self, probe: np.ndarray | None = None) -> None:
+        """The probe grid's encoding at the current step, once a probe grid is known (a grid that
+        arrives after the last step still gets the final encoding: the evaluator's last metrics)."""
+        if probe is None:
+            with self._lock:
+                probe = self.probe
+        if probe is None or probe.shape[1] != self.trainer.motor_dim:
+            return
+        self.pub_encoding.publish(codecs.encode_matrix(self.trainer.encode(probe), "probe", "encoding"))
+        self._encoded_step = self.trainer.step_count
 
     def counters(self) -> dict[str, float]:
         step = self.trainer.step_count if self.trainer is not None else 0
@@ -264,6 +303,9 @@ class LearnerNode(SmNode):
         """Stop training and save the checkpoint, so an interrupted run can resume where it was."""
         self._stop.set()
         self.thread.join(timeout=10)
+        missing = self.not_received()
+        if missing:
+            self.get_logger().warning(f"stopping at step {self.trainer.step_count if self.trainer else 0}: {missing}")
         tr = self.trainer
         if self.checkpoint and tr is not None and tr.step_count > 0 and not self.thread.is_alive():
             tr.save(self.checkpoint)
