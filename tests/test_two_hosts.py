@@ -73,7 +73,7 @@ def _start_in(ns: str, args: list[str], log: Path) -> subprocess.Popen:
                             stdout=open(log, "wb"), stderr=subprocess.STDOUT, start_new_session=True)
 
 
-OUTAGE_S = 4.0
+OUTAGE_S = float(os.environ.get("SM_TEST_OUTAGE_S", "4"))  # 10 s checked by hand (see README)
 
 
 def test_link_down_mid_run_loses_nothing_and_the_run_completes(tmp_path, two_hosts):
