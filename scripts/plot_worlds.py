@@ -54,7 +54,7 @@ def draw_room(ax, world, motor, translation, title):
     ax.plot(0, 0, "s", color="m", ms=9, zorder=6, label="arm base")
     reach = Circle((0, 0), world.segment_lengths.sum(), fill=False, ls=":", color="m")
     ax.add_patch(reach)
-    lim = h + world.translation_amplitude / 2 + 0.5
+    lim = h + world.translation_amplitude + 0.5
     ax.set_xlim(-lim, lim)
     ax.set_ylim(-lim, lim)
     ax.set_aspect("equal")
@@ -68,8 +68,13 @@ def plot_arm(world, out, seed):
     t0 = np.zeros(2)
     m = _pick_valid_motor(world, rng, t0)
     draw_room(axes[0], world, m, t0, f"{world.name} seed {seed}: zero translation, m={np.round(m, 2)}")
-    t1 = world.sample_translation(rng, 1)[0]
-    m1 = _pick_valid_motor(world, rng, t1)
+    for _ in range(100):  # a translation at which the sensor can be in the room (up to A it often cannot)
+        t1 = world.sample_translation(rng, 1)[0]
+        try:
+            m1 = _pick_valid_motor(world, rng, t1)
+            break
+        except RuntimeError:
+            continue
     draw_room(axes[1], world, m1, t1, f"translated room t={np.round(t1, 2)}")
     if world.sensor == "rgb":
         s, _ = world.sense(m1[None], t1[None])

@@ -117,3 +117,18 @@ def dissimilarities_many(h, p, cache: DistanceCache | None = None) -> list[dict]
     h = np.asarray(h)
     p = np.asarray(p)
     return [dissimilarities(h[k], p[k] if p.ndim == 3 else p, cache) for k in range(h.shape[0])]
+
+
+def principal_components(h, k: int) -> np.ndarray:
+    """h (N, dim_h) projected onto its top ``k`` principal components over the N states.
+
+    Why: Q_h measures distances in all of H; with dim_H above the position's dimension, spread
+    along directions the predictor hardly uses counts as much as the position-like part. Q_h on
+    the top k = dim(p) components (``q_h(principal_components(h, p.shape[1]), p)``) is shown
+    beside the paper's Q_h, never instead of it."""
+    h = np.asarray(h, dtype=np.float64)
+    if h.ndim != 2 or not 1 <= k <= h.shape[1]:
+        raise ValueError(f"k={k}: must be in 1..{h.shape[1] if h.ndim == 2 else '?'} for h of shape {h.shape}")
+    centred = h - h.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    return centred @ vt[:k].T

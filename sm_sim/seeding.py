@@ -23,3 +23,10 @@ def streams(seed: int) -> Streams:
     seed = check_seed(seed)
     ss = np.random.SeedSequence(seed).spawn(3)
     return Streams(*(np.random.Generator(np.random.PCG64(s)) for s in ss))
+
+
+def noise_stream(seed: int) -> np.random.Generator:
+    """A fourth generator, the sensor's noise: ``SeedSequence(seed).spawn(4)[3]`` (the first
+    three children are :func:`streams`' own, so adding it changed none of them)."""
+    seed = check_seed(seed)
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed).spawn(4)[3]))

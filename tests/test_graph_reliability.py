@@ -73,20 +73,23 @@ def test_a_foreign_publisher_does_not_make_a_complete_run_incomplete(tmp_path):
     writer's numbers), then a conflicting world: the run's own record is complete, so the run
     completes; the foreign publisher is named in summary.json and in the final line."""
     from proc_util import start
+    from sm_msgs_py import ros_env
 
     run_dir, log = tmp_path / "run", tmp_path / "launch.log"
     foreign_log = tmp_path / "foreign.log"
-    p = launch(run_dir, "--transitions", "6000", "--steps", "2000", "-p", "learner.warmup=1000",
-               "-p", "learner.eval_every=200", log=log)
-    foreign = None
+    # The foreign node is up (imports done, waiting for the graph) before the run starts, and the
+    # explorer is paced to a few seconds of exploring, so the foreign node joins while the run
+    # still explores even on a loaded machine (once, the run had ended before it had joined).
+    domain = ros_env.claim_domain_id()
+    foreign = start(["tests/procs/foreign_latched_pub.py", "20"], foreign_log, {"ROS_DOMAIN_ID": str(domain)})
+    p = None
     try:
-        domain = wait_for(lambda: re.search(r"domain (\d+)", log.read_text(errors="replace")), 60, 0.2)
-        assert domain, log.read_text()
-        number = re.search(r"domain (\d+)", log.read_text()).group(1)
-        foreign = start(["tests/procs/foreign_latched_pub.py", "20"], foreign_log, {"ROS_DOMAIN_ID": number})
+        assert wait_for(lambda: "waiting" in foreign_log.read_text(), 60, 0.1), foreign_log.read_text()
+        p = launch(run_dir, "--domain-id", str(domain), "--transitions", "6000", "--steps", "2000",
+                   "-p", "learner.warmup=1000", "-p", "learner.eval_every=200", "-p", "explorer.rate=1500", log=log)
         rc = p.wait(timeout=600)
     finally:
-        reap([p] + ([foreign] if foreign else []))
+        reap(([p] if p else []) + [foreign])
     text = log.read_text()
     assert "one conflicting world" in foreign_log.read_text(), (foreign_log.read_text(), text[-2000:])
     summary = json.loads((run_dir / "summary.json").read_text())

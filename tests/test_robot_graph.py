@@ -23,7 +23,7 @@ from sm_sim import make_world
 
 pytestmark = pytest.mark.integration
 
-TRANSITIONS, STEPS, SEED, RANGE_MAX, HELD_OUT, AMPLITUDE = 200, 800, 0, 8.0, 100, 12.0
+TRANSITIONS, STEPS, SEED, RANGE_MAX, HELD_OUT, AMPLITUDE = 200, 800, 0, 8.0, 100, 6.0
 # the bag holds what the checks need (the raw 100 Hz streams would only load the shared CPU)
 RECORDED = json.dumps([t.name for t in topics.ALL_TOPICS] + [topics.ROBOT_SCENE, "/arm_controller/joint_trajectory"])
 CONFIG = f"""

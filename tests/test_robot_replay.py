@@ -45,7 +45,7 @@ def header(ns, frame=""):
 
 def synthesise(seed: int = 3):
     """(messages [(topic, type, log_ns, msg)], expected transitions [(m_t, m_t1, translation)])."""
-    world = make_world("arm", 0)
+    world = make_world("arm", 0, translation_amplitude=6.0)   # a robot's scene: the sensor mostly stays in
     scene = SceneSchedule(world, "MMT", seed, block_size=10)
     rng = np.random.default_rng(seed)
     motion = ArmMotion(np.zeros(3), 0.05)

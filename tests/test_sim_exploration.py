@@ -107,7 +107,10 @@ def test_mmt_translation_constant_within_blocks_and_changes_between():
     runs = np.diff(np.flatnonzero(np.concatenate([[True], change, [True]])))
     assert runs.max() <= B
     n_blocks = -(-b.attempted // B)
-    assert len(runs) <= n_blocks and len(runs) >= n_blocks - 5
+    # with translations up to the room's size many blocks keep no pair at all (a translation that
+    # puts the base far outside the room discards all of them):
+    # a run per block that kept one, and no more runs than blocks
+    assert n_blocks * 0.15 <= len(runs) <= n_blocks, (len(runs), n_blocks)   # 28 % here (seed 2)
 
 
 @pytest.mark.parametrize("name", ["discrete", "arm"])

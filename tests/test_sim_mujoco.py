@@ -72,7 +72,7 @@ def test_sensation_equals_naive_mujoco_loop(ray_frame):
     t = w.sample_translation(rng, 300)
     s, v = w.sense(m, t)
     s_ref, v_ref = w.naive_sense(m, t)
-    assert np.array_equal(v, v_ref) and 0.5 < v.mean() < 1.0        # some samples leave the room
+    assert np.array_equal(v, v_ref) and 0.1 < v.mean() < 0.9        # many samples leave the room (translations up to the room width)
     np.testing.assert_allclose(s[v], s_ref[v], atol=1e-5)
     assert s.dtype == np.float32 and np.all(np.isnan(s[~v]))
     assert np.all((s[v] > 0) & (s[v] <= w.max_range))

@@ -14,7 +14,7 @@ import torch
 from proc_util import REPO
 from sm_learner.experiment import reproduce as rp
 
-CASES = tuple(rp.schedule("quick"))
+CASES = tuple(c.name for c in rp.select(rp.schedule("quick"), None))   # the paper's grid (group main)
 
 
 @pytest.fixture(scope="module")
@@ -48,16 +48,23 @@ def test_quick_mode_runs_every_case_and_writes_results(quick_run):
     md = (out / "results.md").read_text()
     for name in CASES:
         assert f"| {name} |" in md
-    assert "≈ 0.014" in md and "Machine:" in md and "Missing" not in md
+    assert "≈ 0.014" in md and "Machine:" in md and "Missing" not in md and "Controls and ablations" not in md
+    # the untrained network beside every row; Q_h on the top principal components where dim_H > dim(p)
+    for v in results["arm"]["regimes"].values():
+        assert len(v["Q_p_untrained_trials"]) == 2 and all(0 < q < 1 for q in v["Q_p_untrained_trials"])
+        assert "Q_h_pc_trials" not in v
+    assert len(results["arm_rgb_h25"]["regimes"]["MMT"]["Q_h_pc_trials"]) == 2
+    assert len(results["mujoco_arm_h8"]["regimes"]["MM"]["Q_h_pc_trials"]) == 2
+    assert "untrained Q_p / Q_h" in md and "sample standard deviation" in md
     assert "(1 torch thread(s) per part)" in md
     before = torch.get_num_threads()
     try:    # the header says what the parts recorded, not this process's setting (it said 2 in the default run)
         torch.set_num_threads(2)
-        again = rp.results_markdown([rp.schedule("quick")[n] for n in CASES], results, "quick")
+        again = rp.results_markdown([rp.schedule("quick")[n] for n in CASES], results, "quick", out_dir=out)
         assert "(1 torch thread(s) per part)" in again
     finally:
         torch.set_num_threads(before)
-    assert re.search(r"^Wall time of the run: \d+h\d\dm ", md, re.M), md
+    assert re.search(r"^Wall time of the run \(main\): \d+h\d\dm ", md, re.M), md
     # Two trials per regime cannot reach p < 0.01 (the exact one-sided U test's smallest p is 1/6).
     verdict_rows = [line for line in md.splitlines() if "Q_p(MM" in line]
     assert len(verdict_rows) == 8 and all("NOT shown" in r for r in verdict_rows)
@@ -116,6 +123,27 @@ def test_mann_whitney_verdicts_follow_the_data():
     assert not v["Q_p(MM) < Q_p(MTM)"]["holds"] and v["Q_p(MMT) < Q_p(MM)"]["holds"]
 
 
+def test_quick_ablations_write_their_section_beside_the_grid(quick_run, tmp_path_factory):
+    """--cases ablations in quick mode, into the grid's folder: results.md then holds the grid and
+    a "Controls and ablations" section with every table and its verdicts (2 trials: never 'holds')."""
+    out, _ = quick_run
+    ab = rp.run(["ablations"], out, mode="quick", progress=False, figures=False)
+    assert set(ab) == {c.name for c in rp.schedule("quick").values() if c.group == "ablation"}
+    assert ab["arm_A6"]["config"]["world_params"] == {"translation_amplitude": 6.0}
+    assert ab["arm_long"]["steps_done"] == 2 * rp.schedule("quick")["arm"].steps
+    md = (out / "results.md").read_text()
+    assert "| arm | MTM |" in md and "## Controls and ablations" in md, md
+    section = md.split("## Controls and ablations", 1)[1]
+    for title in ("Translation amplitude", "The long run", "coordinates", "Activation and initialisation", "Sensor noise"):
+        assert title in section, title
+    amp_rows = [ln for ln in section.splitlines() if ln.startswith("| ±") and "clear_reach" in ln]
+    assert len(amp_rows) == 6, amp_rows                      # ±12/9/6, clear_reach on and off
+    assert "MM on the probe states it can visit" in section
+    assert "ReLU, Glorot init (as SELU)" in section and "| noise 5 % |" in section
+    assert "Q_p(MM) < Q_p(MTM) holds in none" in section      # 2 trials can never reach p < 0.01
+    assert re.search(r"^Wall time of the run \(ablations\): ", md, re.M)
+
+
 def test_cli_alias_and_bad_case(tmp_path):
     r = subprocess.run([sys.executable, "scripts/reproduce.py", "--quick", "--cases", "discrete,nope",
                         "--out", str(tmp_path)], cwd=REPO, capture_output=True, text=True, timeout=120)
@@ -142,7 +170,7 @@ def test_arm_diagnostic_clear_reach_disk_makes_mm_sensation_nearly_affine():
 def test_a_part_child_never_starts_children_of_its_own(tmp_path):
     """--jobs defaults to the cores; a part's child process must still run its one part itself."""
     case = rp.schedule("quick")["discrete"].parts()[0]
-    cmd = rp.part_command(case, tmp_path, "quick", 0, None, None, True, 0, 1.0)
+    cmd = rp.Options(out=tmp_path, mode="quick").part_command(case)
     assert cmd[cmd.index("--jobs") + 1] == "1" and cmd[cmd.index("--part") + 1] == "MTM"
     r = subprocess.run(cmd + ["--no-figures"], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr

@@ -142,7 +142,10 @@ def recorded(tmp_path_factory):
     env.pop("ROS_DOMAIN_ID", None)
     out = subprocess.run([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir), "--world", "arm",
                           "--seed", str(SEED), "--transitions", "3000", "--steps", "300", "-p", "learner.eval_every=100",
-                          "-p", "learner.warmup=500", "-p", "simulator.markers_period=0.1", "--status-period", "5"],
+                          "-p", "learner.warmup=500", "-p", "simulator.markers_period=0.1", "--status-period", "5",
+                          # translations within ±6: a picture's translation is then one some valid pair
+                          # was recorded under (at ±12 most blocks keep no pair at all)
+                          "-p", "simulator.translation_amplitude=6"],
                          cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     store = get_typestore(Stores.EMPTY)
@@ -171,7 +174,7 @@ def _points(marker) -> np.ndarray:
 
 def test_world_markers_match_the_recorded_motor_state_and_rays(recorded):
     msgs = recorded["messages"]
-    world = make_world("arm", SEED)
+    world = make_world("arm", SEED, translation_amplitude=6.0)
     joints = {_ns(m.header.stamp): np.array(m.position) for _, m in msgs[topics.JOINT_STATES.absolute]}
     scans = {_ns(m.header.stamp): np.array(m.ranges, dtype=np.float32) for _, m in msgs[topics.SENSATION.absolute]}
     translations = np.vstack([np.asarray(m.data, dtype=np.float32).reshape(-1, 2) for _, m in msgs[topics.TRANSLATION.absolute]])

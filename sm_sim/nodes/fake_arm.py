@@ -53,8 +53,8 @@ class FakeArmNode(SmNode):
         range_max = float(p("range_max", 0.0, "readings at or beyond this are inf (0: the room diagonal)", low=0.0))
         self.publish_tip = bool(p("publish_tip", True, f"publish the sensor position on {topics.ROBOT_TIP}"))
         self.publish_scene = bool(p("publish_scene", True, f"publish scene translations on {topics.ROBOT_SCENE}"))
-        amplitude = float(p("translation_amplitude", 12.0, "side of the square the scene translations are drawn in",
-                             low=1e-6))
+        amplitude = float(p("translation_amplitude", 6.0, "largest scene displacement along each axis (uniform "
+                             "over [-A, A]^2; the stand-in keeps the project's earlier 6)", low=1e-6))
         extra = str(p("extra_joint", "gripper_joint", "an extra joint in /joint_states ('' = none)"))
         self.clock_offset_ns = int(round(1e9 * float(p(
             "clock_offset", 0.0, "seconds the sensor's clock (scan and tip stamps) runs ahead of the joint states'",

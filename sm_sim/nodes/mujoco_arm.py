@@ -80,8 +80,9 @@ class MujocoArmNode(SmNode):
         range_max = float(p("range_max", 0.0, "readings at or beyond this are inf (0: the room diagonal)", low=0.0))
         ray_frame = str(p("ray_frame", "base", "rays fixed in the base frame, or turning with the last link (tip)",
                           choices=("base", "tip")))
-        amplitude = float(p("translation_amplitude", 0.0, "side of the square the room's translations are drawn "
-                                                          "in (0: the room width)", low=0.0))
+        amplitude = float(p("translation_amplitude", 2.0, "largest displacement of the room along each axis "
+                            "(uniform over [-A, A]^2; the stand-in keeps the earlier 2, half the room, so the "
+                            "sensor mostly stays in it; 0: the world's default, the room width)", low=0.0))
         gravcomp = bool(p("gravity_compensation", False, "compensate gravity on the arm's bodies (no sag)"))
         self.publish_tip = bool(p("publish_tip", True, f"publish the tip position on {topics.ROBOT_TIP}"))
         self.publish_scene = bool(p("publish_scene", True, f"publish scene translations on {topics.ROBOT_SCENE}"))

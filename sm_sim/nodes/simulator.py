@@ -88,8 +88,12 @@ class SimulatorNode(SmNode):
         self.markers_keepalive = float(self.param("markers_keepalive", 30.0,
                                                   "seconds after which an unchanged world picture is sent again",
                                                   low=0.05))
+        amplitude = float(self.param("translation_amplitude", 0.0, "arm worlds: the largest translation along each "
+                                     "axis (uniform over [-A, A]^2; 0: the world's default, its size: the paper's "
+                                     "reading, docs/sim.md; 6 is the project's earlier default)", low=0.0))
         try:
-            self.world = make_world(world_name, int(seed))
+            world_params = {"translation_amplitude": amplitude} if amplitude > 0 and world_name != "discrete" else {}
+            self.world = make_world(world_name, int(seed), **world_params)
             self.exploration = Exploration(self.world, regime, int(seed), block_size=int(block))
         except SimConfigError as exc:
             self.get_logger().fatal(str(exc))

@@ -9,7 +9,7 @@ import numpy as np
 import pymunk
 
 from ..errors import SimConfigError, check_positive_float, check_positive_int
-from ..seeding import streams
+from ..seeding import noise_stream, streams
 from .base import World
 
 WALL_NAMES = ("left", "right", "bottom", "top")
@@ -49,8 +49,10 @@ class ArmWorld(World):
     * The arm base sits at the room centre at zero translation. Joint angles (relative, each in
       [-pi, pi]) are accumulated: p = sum_i L_i (cos(a1+..+ai), sin(a1+..+ai)). A translation t
       moves the whole room by t relative to the base: the sensor is at q = p - t in the room frame.
-    * Translation uniform over [-A/2, A/2]^2 with A = ``translation_amplitude`` (default
-      room_width, i.e. a square of side 12 centred on the initial position).
+    * Translation uniform over [-A, A]^2 with A = ``translation_amplitude``, the largest
+      displacement along each axis from the initial position (default room_width, 12: the
+      paper's "maximal amplitude equal to its size"; docs/sim.md argues the reading). The
+      project's earlier default, a square of side 12 (A = 6), is ``translation_amplitude=6``.
     * Invalid: q outside the room (on or beyond a wall) or inside / on an object.
 
     Sensors (fixed world orientation, so the sensor only translates):
@@ -61,6 +63,10 @@ class ArmWorld(World):
       angles pi/2 - fov/2 + fov*(k+0.5)/n_pixels (``fov_deg``, default 360); each pixel is the
       RGB colour of the first surface its ray meets (black beyond max_range); layout
       [r0, g0, b0, r1, g1, b1, ...] -> 3*n_pixels values.
+    * ``sensor_noise`` (default 0): Gaussian noise on every reading, its standard deviation a
+      fraction of the sensor's range (``max_range`` for distances, 1 for colours), readings then
+      clipped to that range; drawn from the seed's own noise stream in the order of ``sense``
+      calls (beyond the paper: do the results survive a noisy sensor?).
     """
 
     joint_names: list[str]
@@ -69,7 +75,8 @@ class ArmWorld(World):
                  segment_lengths: Sequence[float] = (1.0, 1.0, 1.0), n_rays: int = 10, n_pixels: int = 16,
                  fov_deg: float = 360.0, max_range: float | None = None, n_objects: tuple = (3, 8),
                  object_size: tuple = (0.5, 1.5), translation_amplitude: float | None = None,
-                 chunk_size: int = 1024, objects: Sequence[dict] | None = None, clear_reach: bool = True):
+                 chunk_size: int = 1024, objects: Sequence[dict] | None = None, clear_reach: bool = True,
+                 sensor_noise: float = 0.0):
         if sensor not in ("distance", "rgb"):
             raise SimConfigError("sensor", sensor, "must be one of distance, rgb")
         self.sensor = sensor
@@ -100,6 +107,11 @@ class ArmWorld(World):
         if not isinstance(clear_reach, (bool, np.bool_)):
             raise SimConfigError("clear_reach", clear_reach, "must be true or false")
         self.clear_reach = bool(clear_reach)
+        self.sensor_noise = float(sensor_noise) if isinstance(sensor_noise, (int, float)) and not isinstance(
+            sensor_noise, bool) else sensor_noise
+        if not isinstance(self.sensor_noise, float) or not math.isfinite(self.sensor_noise) or self.sensor_noise < 0:
+            raise SimConfigError("sensor_noise", sensor_noise, "must be a finite number >= 0 (a fraction of the range)")
+        self._noise_rng = noise_stream(seed)
         self.reach = float(sum(lengths))
         if self.clear_reach and self.reach + 2 * self.object_size_range[0] >= self.room_width / 2:
             raise SimConfigError("clear_reach", clear_reach, f"no room for an object between the arm's reach "
@@ -243,7 +255,9 @@ class ArmWorld(World):
                 "n_rays": self.n_rays, "n_pixels": self.n_pixels, "fov_deg": self.fov_deg,
                 "max_range": self.max_range, "n_objects": list(self.n_objects_range),
                 "object_size": list(self.object_size_range),
-                "translation_amplitude": self.translation_amplitude, "clear_reach": self.clear_reach,
+                "translation_amplitude": self.translation_amplitude,
+                "translation_range": [-self.translation_amplitude, self.translation_amplitude],
+                "clear_reach": self.clear_reach, "sensor_noise": self.sensor_noise,
                 "ray_angles": [float(a) for a in self.ray_angles],
                 "wall_colours": WALL_COLOURS.tolist(), "objects": self.objects}
 
@@ -253,8 +267,9 @@ class ArmWorld(World):
         return self.motor_low + (self.motor_high - self.motor_low) * rng.random((n, self.n_motors))
 
     def sample_translation(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """(n, 2) uniform over [-A, A]^2 (written 2A r - A: with A = 6 the earlier default's draws, bit for bit)."""
         a = self.translation_amplitude
-        return a * rng.random((n, 2)) - a / 2.0
+        return (2.0 * a) * rng.random((n, 2)) - a
 
     def _fk(self, m: np.ndarray) -> np.ndarray:
         a = np.ascontiguousarray(np.cumsum(m, axis=1))
@@ -364,6 +379,11 @@ class ArmWorld(World):
             else:
                 col = np.where(sid[:, :, None] >= 0, self.surface_colours[np.maximum(sid, 0)], 0.0)
                 out[valid] = col.reshape(col.shape[0], -1)
+            if self.sensor_noise > 0:
+                span = self.max_range if self.sensor == "distance" else 1.0
+                noisy = out[valid] + (self.sensor_noise * span) * self._noise_rng.standard_normal(
+                    (int(valid.sum()), self.sensation_size))
+                out[valid] = np.clip(noisy, 0.0, span)
         return out, valid
 
     def probe_grid(self) -> tuple[np.ndarray, np.ndarray]:

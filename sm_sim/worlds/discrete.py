@@ -32,13 +32,19 @@ class DiscreteWorld(World):
     name = "discrete"
     sensation_kind = "abstract"
 
-    def __init__(self, seed: int, grid_size: int = 10, window: int = 5, n_channels: int = 4, degree: int = 3):
+    COORDINATES = ("fraction", "integer", "symmetric")
+
+    def __init__(self, seed: int, grid_size: int = 10, window: int = 5, n_channels: int = 4, degree: int = 3,
+                 coordinates: str = "fraction"):
         self.grid_size = check_positive_int("grid_size", grid_size)
         self.window = check_positive_int("window", window)
         self.n_channels = check_positive_int("n_channels", n_channels)
         if isinstance(degree, bool) or not isinstance(degree, (int, np.integer)) or degree < 0:
             raise SimConfigError("degree", degree, "must be a non-negative integer")
         self.degree = int(degree)
+        if coordinates not in self.COORDINATES:
+            raise SimConfigError("coordinates", coordinates, f"must be one of {', '.join(self.COORDINATES)}")
+        self.coordinates = coordinates
         if self.window > self.grid_size:
             raise SimConfigError("window", window, f"must not exceed grid_size={self.grid_size}")
         rng = streams(seed).world
@@ -50,7 +56,10 @@ class DiscreteWorld(World):
         self.sensation_size = self.n_channels
 
         g = self.grid_size
-        xs, ys = np.meshgrid(np.arange(g) / g, np.arange(g) / g, indexing="ij")
+        cells = np.arange(g, dtype=np.float64)
+        axis = {"fraction": cells / g, "integer": cells,
+                "symmetric": 2.0 * cells / max(g - 1, 1) - 1.0}[coordinates]
+        xs, ys = np.meshgrid(axis, axis, indexing="ij")
         exps = [(i, j) for i in range(self.degree + 1) for j in range(self.degree + 1 - i)]
         self.coefficients = rng.standard_normal((self.n_channels, len(exps)))
         self.monomials = exps
@@ -63,8 +72,11 @@ class DiscreteWorld(World):
         self._lattice = np.arange(w, dtype=np.float64)
 
     def params(self) -> dict:
-        return {"grid_size": self.grid_size, "window": self.window, "n_channels": self.n_channels,
-                "degree": self.degree}
+        out = {"grid_size": self.grid_size, "window": self.window, "n_channels": self.n_channels,
+               "degree": self.degree}
+        if self.coordinates != "fraction":  # the default keeps the parameters (and result keys) it had
+            out["coordinates"] = self.coordinates
+        return out
 
     def motor_values(self) -> list[list[float]]:
         """The lattice values of each motor component: [[0, 1, 4, 9, 16], [same], [0, .., 4]]."""

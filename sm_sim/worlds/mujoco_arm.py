@@ -90,8 +90,9 @@ class MujocoArmWorld(World):
       p = Rz(a_1) (sum L_i cos b_i, 0, sum L_i sin b_i), the tip site in the base frame.
       Position actuators (kp, torque limits), joint damping, link masses and gravity make the
       model a robot for the dynamic node; this world samples it kinematically (qpos, no dynamics).
-    * Translation: the room moves horizontally by t = (tx, ty), uniform over [-A/2, A/2]^2 with
-      A = ``translation_amplitude`` (default the room width); the sensor is at
+    * Translation: the room moves horizontally by t = (tx, ty), uniform over [-A, A]^2 with
+      A = ``translation_amplitude``, the largest displacement (default the room width, as the
+      planar arm: the paper's "maximal amplitude equal to its size"); the sensor is at
       q = base + p - (tx, ty, 0) in the room frame. Horizontal only: the exploration interface
       carries 2-D translations, and a room that rose or sank would push its floor through the
       pedestal.
@@ -276,6 +277,7 @@ class MujocoArmWorld(World):
                 "segment_lengths": self.segment_lengths.tolist(), "n_rays": self.n_rays, "ray_frame": self.ray_frame,
                 "max_range": self.max_range, "n_objects": list(self.n_objects_range),
                 "object_size": list(self.object_size_range), "translation_amplitude": self.translation_amplitude,
+                "translation_range": [-self.translation_amplitude, self.translation_amplitude],
                 "clear_reach": self.clear_reach, "probe_points": self.probe_points,
                 "ray_directions": self.ray_dirs.tolist(), "surfaces": list(SURFACE_NAMES), "objects": self.objects,
                 "mujoco_version": self._mj.__version__}
@@ -286,9 +288,9 @@ class MujocoArmWorld(World):
         return self.motor_low + (self.motor_high - self.motor_low) * rng.random((n, self.n_motors))
 
     def sample_translation(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """(n, 2) horizontal room translations uniform over [-A/2, A/2]^2."""
+        """(n, 2) horizontal room translations uniform over [-A, A]^2 (A the largest displacement)."""
         a = self.translation_amplitude
-        return a * rng.random((n, 2)) - a / 2.0
+        return (2.0 * a) * rng.random((n, 2)) - a
 
     def _fk(self, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tip position in the base frame (n, 3) and the pitch angle of the last link (n,), vectorised."""

@@ -20,6 +20,7 @@ def main() -> None:
     node = rclpy.create_node("foreign_node")
     pubs = {t.name: node.create_publisher(cls, t.name, t.qos) for t, cls in LATCHED}
     world = pubs[topics.WORLD_DESCRIPTION.name]
+    print("waiting for the run's graph", flush=True)
     # the run is exploring (the explorer exists) and the recorder, learner and explorer all read us
     while not ("sm_explorer" in node.get_node_names() and world.get_subscription_count() >= 3
                and all(p.get_subscription_count() >= 1 for p in pubs.values())):

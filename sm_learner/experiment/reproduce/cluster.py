@@ -16,12 +16,12 @@ then ``sm-reproduce --ray HEAD:6379`` (``--ray local`` starts a one-machine clus
 """
 from __future__ import annotations
 
-import json
 import tempfile
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from .part import load_result
 
 
 def _import_ray():
@@ -36,12 +36,13 @@ def run_part_task(unit: dict[str, Any], seed: int, device: str | None) -> dict[s
     """One part, run in a scratch folder; returns its result and its files (name -> bytes)."""
     import torch
 
-    from . import reproduce as rp
+    from .cases import Case
+    from .part import Progress, run_case
 
     torch.set_num_threads(1)  # one CPU per task: never oversubscribe the worker's machine
-    case = rp.Case(**{**unit, "regimes": tuple(unit["regimes"])})
+    case = Case(**{**unit, "regimes": tuple(unit["regimes"])})
     with tempfile.TemporaryDirectory(prefix="sm_reproduce_") as tmp:
-        result = rp.run_case(case, Path(tmp), seed, rp.Progress([case], enabled=True), device, resume=False)
+        result = run_case(case, Path(tmp), seed, Progress([case], enabled=True), device, resume=False)
         folder = Path(tmp) / case.name
         files = {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
     return {"result": result, "files": files}
@@ -62,15 +63,7 @@ def _check_reachable(address: str, timeout: float = 10.0) -> None:
 
 
 def _finished(unit, out: Path, seed: int) -> bool:
-    from .reproduce import RESULT
-
-    path = out / unit.name / RESULT.format(unit.tag)
-    if not path.exists():
-        return False
-    try:
-        return json.loads(path.read_text()).get("config") == unit.config_key(seed)
-    except (OSError, ValueError):
-        return False
+    return load_result(unit, out, seed) is not None
 
 
 def run_parts(units: list, out: Path, seed: int, progress, device: str | None, resume: bool, address: str,
