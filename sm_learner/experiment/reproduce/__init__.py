@@ -59,8 +59,8 @@ def merge_parts(parts: list[dict]) -> dict:
     """One case's result from its per-regime parts (times added: what the case cost)."""
     merged = dict(parts[0])
     merged["regimes"] = {r: v for p in parts for r, v in p["regimes"].items()}
-    for k in ("collect_s", "train_s", "wall_s"):
-        merged[k] = round(sum(p[k] for p in parts), 1)
+    for k in ("collect_s", "train_s", "wall_s", "cpu_s"):
+        merged[k] = round(sum(p.get(k, 0.0) for p in parts), 1)
     merged["parts"] = {"_".join(p["regimes"]): p["wall_s"] for p in parts}
     return merged
 

@@ -122,7 +122,7 @@ def run_case(case: Case, out: Path, seed: int, progress: Progress, device: str |
         progress.finish(case)
         return done
     key = case.config_key(seed)
-    t_start = time.time()
+    t_start, cpu_start = time.time(), time.process_time()
     datasets, grids, positions, visited, discards = collect(case, seed, progress)
     collect_s = time.time() - t_start
     members = case.members
@@ -173,6 +173,9 @@ def run_case(case: Case, out: Path, seed: int, progress: Progress, device: str |
     result = {"case": case.name, "world": case.world, "config": key, "device": str(trainer.device),
               "collect_s": round(collect_s, 1), "train_s": round(train_s, 1),
               "wall_s": round(time.time() - t_start + prior_s, 1), "steps_done": int(trainer.step_count),
+              # this process's CPU time (a resumed part: since its resume): what the part cost the
+              # machine whatever else ran beside it
+              "cpu_s": round(time.process_time() - cpu_start, 1),
               "torch_threads": torch.get_num_threads(),
               "regimes": {r: regime_result(case, r, trainer, h_final, positions, visited, discards, cdir)
                           for r in case.regimes}}

@@ -78,6 +78,10 @@ def results_markdown(cases: list[Case], results: dict[str, dict], mode: str, alp
               "run at the same time, so the run's wall time is shorter): " + ", ".join(
                   f"{n} {fmt_s(results[n]['wall_s'])}" for n in done)
               + f"; total {fmt_s(sum(results[n]['wall_s'] for n in done))}.", ""]
+    cpu = sum(results[n].get("cpu_s", 0.0) for n in done)
+    if cpu:
+        lines += [f"CPU time of the grid's parts: {fmt_s(cpu)} (what they cost the machine whatever ran beside "
+                  f"them: on {os.cpu_count()} idle core(s) at best {fmt_s(cpu / max(1, os.cpu_count() or 1))} of wall time).", ""]
     walls = wall_s if isinstance(wall_s, dict) else ({"main": wall_s} if wall_s is not None else {})
     for group, s in walls.items():
         h, m = divmod(int(round(s / 60)), 60)
@@ -133,7 +137,7 @@ def _three_regime_rows(label: str, setups: dict, results: dict, alpha: float) ->
         title = name if isinstance(name, str) else ", clear_reach ".join(name)
         lines.append(f"| {title} | {mean_sd(q['MTM'])} | {mean_sd(q['MM'])} | {mean_sd(q['MMT'])} | "
                      f"{np.mean(q['MM']) / np.mean(q['MTM']):.2f} | {cells[0]} | {cells[1]} |")
-    return lines, rows
+    return (lines if rows else ["(not run)"]), rows
 
 
 def _says(rows: list[dict], hypothesis: str) -> str:
@@ -241,10 +245,9 @@ def ablation_section(results: dict, alpha: float, out_dir=None) -> list[str]:
     lines += ["### Sensor noise (arm, beyond the paper)", ""]
     noise, rows = _three_regime_rows("noise (of the range)", {k: {r: v[0] for r in ("MTM", "MM", "MMT")}
                                                               for k, v in NOISE_SETUPS.items()}, results, alpha)
-    lines += noise + ["", "- " + _says(rows, "Q_p(MM) < Q_p(MTM)"), "- " + _says(rows, "Q_p(MMT) < Q_p(MM)"), "",
-                      "| RGB camera, dim_H 25, MMT | Q_p | Q_h | Q_h, top PCs |", "|---|---|---|---|"]
-    for label, (_, rgb) in NOISE_SETUPS.items():
-        if rgb in results:
-            lines.append(f"| noise {label} | {_q(results, rgb, 'MMT')} | {_q(results, rgb, 'MMT', 'Q_h_trials')} | "
-                         f"{_q(results, rgb, 'MMT', 'Q_h_pc_trials')} |")
+    lines += noise + ["", "- " + _says(rows, "Q_p(MM) < Q_p(MTM)"), "- " + _says(rows, "Q_p(MMT) < Q_p(MM)"), ""]
+    rgb_rows = [f"| noise {label} | {_q(results, rgb, 'MMT')} | {_q(results, rgb, 'MMT', 'Q_h_trials')} | "
+                f"{_q(results, rgb, 'MMT', 'Q_h_pc_trials')} |" for label, (_, rgb) in NOISE_SETUPS.items() if rgb in results]
+    if rgb_rows:
+        lines += ["| RGB camera, dim_H 25, MMT | Q_p | Q_h | Q_h, top PCs |", "|---|---|---|---|"] + rgb_rows
     return lines + [""]
