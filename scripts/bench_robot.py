@@ -116,7 +116,7 @@ def bridge_run(transitions: int, tmp: Path) -> dict:
     cfg.write_text(CONFIG)
     run_dir = tmp / "run"
     env = ros_env.child_env(None)
-    env.pop("ROS_DOMAIN_ID", None)
+    env["ROS_DOMAIN_ID"] = str(ros_env.claim_domain_id())  # private, exported: a robot run takes the environment's
     # the contract topics (the launcher waits for the recorder on them) and the commands; not the 1 kHz raw streams
     recorded = json.dumps([t.name for t in topics.ALL_TOPICS] + ["/arm_controller/joint_trajectory"])
     t0 = time.monotonic()

@@ -78,7 +78,9 @@ LAUNCHER_SUBSCRIBES: tuple[Topic, ...] = (t.ENCODING, t.LEARNER_STATUS, t.METRIC
 SIM_NODES: tuple[str, ...] = ("recorder", "simulator", "learner", "evaluator", "explorer")
 ROBOT_NODES: tuple[str, ...] = ("recorder", "robot", "learner", "evaluator", "explorer")
 # Where the stall watch looks first for what a stalled run waits for: downstream first.
-STALL_ORDER: tuple[str, ...] = ("learner", "evaluator", "explorer", "simulator")
+# the first that says what it waits for is named on a stall: a bridge without joint states (the
+# arm on another ROS domain) is the cause of a learner's empty warm-up, not the other way round
+STALL_ORDER: tuple[str, ...] = ("robot", "learner", "evaluator", "explorer", "simulator")
 
 
 def ros_name(key: str) -> str:

@@ -275,6 +275,7 @@ class SmNode(Node):
         self.finished = threading.Event()
         self.exit_code = 0
         self.fatal_reason = ""  # why the node stopped the run (fail()): sent whole in its final counters
+        self.extra_nodes: list[Node] = []   # nodes of this process spun with it (a stand-in arm's controller)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS.name, topics.DIAGNOSTICS.qos)
         if diagnostics_period > 0:
             self.create_timer(diagnostics_period, self.publish_diagnostics)
@@ -588,6 +589,8 @@ def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, t
         node = node_factory()
         executor = make_executor(node)
         executor.add_node(node)
+        for extra in node.extra_nodes:
+            executor.add_node(extra)
         while rclpy.ok() and not node.finished.is_set() and not stop.requested:
             executor.spin_once(timeout_sec=0.1)
         deadline = time.monotonic() + node.drain_s
@@ -614,6 +617,8 @@ def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, t
                 else:
                     node.close()
             finally:
+                for extra in node.extra_nodes:
+                    extra.destroy_node()
                 node.destroy_node()
         rclpy.try_shutdown()
         # The counting handlers stay: a signal during interpreter exit must not raise either.

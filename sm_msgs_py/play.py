@@ -152,9 +152,21 @@ def bag_messages(files: Sequence[Path], wanted: Optional[set], late: Optional[di
     return heapq.merge(*(file_messages(p, wanted, late) for p in files), key=lambda m: m[0])
 
 
+OWN_NODES = {"sm_play", "sm_recorder", "sm_robot", "sm_launch", "sm_foxglove"}   # this project's readers
+
+
+def foreign_command_readers(node, topic: str) -> list[str]:
+    """The nodes outside this project subscribed to a command topic (a controller: it would move)."""
+    return sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in node.get_subscriptions_info_by_topic(topic)
+                   if i.node_name not in OWN_NODES})
+
+
 def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, loop: bool = False,
-         wait: float = 10.0, quiet: bool = False, allow_commands: bool = False, clock: bool = False) -> dict[str, int]:
-    """Publish the bag's messages; returns the count published per topic."""
+         wait: float = 10.0, quiet: bool = False, allow_commands: bool = False, clock: bool = False,
+         force: bool = False) -> dict[str, int]:
+    """Publish the bag's messages; returns the count published per topic. Command topics only with
+    ``allow_commands``, and even then not while a node outside this project (a controller) reads
+    one, unless ``force``: checked before playing and every half second while playing."""
     if rate < 0:
         raise ValueError(f"rate={rate}: must be 0 (as fast as subscribers take it) or positive")
     ros_env.configure(os.environ)
@@ -206,6 +218,13 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
                     clock_pub is None or clock_pub.get_subscription_count() > 0):
                 break
             rclpy.spin_once(node, timeout_sec=0.05)
+        def check_commands() -> None:
+            for topic in commands:
+                readers = foreign_command_readers(node, topic)
+                if readers and not force:
+                    raise ValueError(f"{readers} subscribe to the command topic {topic}: playing would move a live arm; "
+                                     f"stop its controller first (or pass --force if it is a stand-in you mean to drive)")
+        check_commands()
         unmatched = sorted(t for t, (p, _) in pubs.items() if p.get_subscription_count() == 0)
         if unmatched:
             say(f"no subscriber after {wait:g}s on {unmatched}; playing anyway")
@@ -219,6 +238,7 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
             window[topic] = max(1, min(depths) // 2) if depths else 50
         unacked = {t: 0 for t in pubs}
         late: dict = {}
+        next_check = time.monotonic() + 0.5
         while not stop.requested:
             t0_wall = time.monotonic()
             t0_log = None
@@ -236,6 +256,9 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
                     clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(log_ns, 1_000_000_000)
                     clock_pub.publish(clock_msg)
                     last_clock = log_ns
+                if commands and time.monotonic() >= next_check:
+                    check_commands()          # a controller that appeared meanwhile stops the play
+                    next_check = time.monotonic() + 0.5
                 pub, reliable = pubs[topic]
                 pub.publish(data)
                 counts[topic] += 1
@@ -276,9 +299,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     "(for nodes with use_sim_time:=true)")
     ap.add_argument("--allow-commands", action="store_true",
                     help="also play command topics (JointTrajectory, Float64MultiArray): only when no arm listens")
+    ap.add_argument("--force", action="store_true",
+                    help="with --allow-commands: play them even while a node outside this project (a controller) "
+                         "subscribes to them")
     args = ap.parse_args(argv)
     try:
-        play(args.bag, args.topics, args.rate, args.loop, args.wait, args.quiet, args.allow_commands, args.clock)
+        play(args.bag, args.topics, args.rate, args.loop, args.wait, args.quiet, args.allow_commands, args.clock,
+             force=args.force)
     except (FileNotFoundError, ValueError) as exc:
         print(f"sm-play: error: {exc}", file=sys.stderr)
         return 2

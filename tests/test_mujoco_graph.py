@@ -77,7 +77,7 @@ MEDIAN_TOL, RAY_TOL, RAYS_WITHIN = 0.01, 0.02, 12
 
 def _env() -> dict:
     env = ros_env.child_env(None)
-    env.pop("ROS_DOMAIN_ID", None)  # each launcher claims its own domain
+    env["ROS_DOMAIN_ID"] = str(ros_env.claim_domain_id())  # private, exported: a robot run takes the environment's
     return env
 
 

@@ -46,7 +46,7 @@ SCENES = {"MMT": ("realistic", REALISTIC, REALISTIC_ARM), "MTM": ("ideal", CONFI
 
 def launch(run_dir, config, scene: str, arm_args=()) -> subprocess.Popen:
     env = ros_env.child_env(None)
-    env.pop("ROS_DOMAIN_ID", None)  # each launcher claims its own domain
+    env["ROS_DOMAIN_ID"] = str(ros_env.claim_domain_id())  # private, exported: a robot run takes the environment's
     run_dir.mkdir(parents=True)
     return subprocess.Popen(
         [sys.executable, "-m", "sm_learner.experiment.launch", "--robot", str(config), "--run-dir", str(run_dir),
@@ -148,7 +148,7 @@ def test_a_run_whose_samples_all_fail_stops_as_failed_naming_the_fix(tmp_path):
     config = tmp_path / "robot.yaml"
     config.write_text(CONFIG)
     env = ros_env.child_env(None)
-    env.pop("ROS_DOMAIN_ID", None)
+    env["ROS_DOMAIN_ID"] = str(ros_env.claim_domain_id())  # private, exported: a robot run takes the environment's
     run_dir = tmp_path / "run"
     p = subprocess.Popen(
         [sys.executable, "-m", "sm_learner.experiment.launch", "--robot", str(config), "--run-dir", str(run_dir),
@@ -185,7 +185,7 @@ def test_a_controller_that_does_not_fit_the_config_is_refused_before_any_command
     config = tmp_path / "robot.yaml"
     config.write_text(CONFIG)
     env = ros_env.child_env(None)
-    env.pop("ROS_DOMAIN_ID", None)
+    env["ROS_DOMAIN_ID"] = str(ros_env.claim_domain_id())  # private, exported: a robot run takes the environment's
     run_dir = tmp_path / "run"
     p = subprocess.Popen(
         [sys.executable, "-m", "sm_learner.experiment.launch", "--robot", str(config), "--run-dir", str(run_dir),

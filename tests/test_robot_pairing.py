@@ -637,9 +637,9 @@ def test_trajectory_commands_stop_at_rest_and_the_hold_is_no_sample():
     assert robot_io.is_hold(robot_io.JointTrajectory())   # an empty trajectory takes no sample either
 
 
-def test_forward_commands_need_a_max_step():
-    with pytest.raises(RobotConfigError, match="command.max_step=None: is required with command.type=forward"):
-        config(command={"type": "forward"})
+def test_forward_commands_take_a_max_step():
+    """Forward commands stream setpoints within the limits (test_robot_first_day_core): max_step
+    is optional for them too, and kept when given."""
     assert config(command={"type": "forward", "max_step": 0.05}).max_step.tolist() == [0.05, 0.05]
 
 
@@ -650,8 +650,30 @@ def test_fake_arm_follows_a_rest_to_rest_quintic_and_holds():
         np.testing.assert_allclose(m.state(t)[0], [x], atol=1e-12)
     assert abs(m.state(1e-3)[1][0]) < 1e-4 and abs(m.state(1 - 1e-3)[1][0]) < 1e-4   # no velocity jump
     np.testing.assert_allclose(m.state(0.5)[1], [1.875])                             # the quintic's peak
-    m.hold(0.5)
+    m.stop_now(0.5)
     np.testing.assert_allclose(m.state(2.0)[0], [0.5]) and np.testing.assert_allclose(m.state(2.0)[1], [0.0])
+
+
+def test_the_stand_in_joins_a_new_point_from_its_velocity_as_a_controller_does():
+    """A hold to the pose measured 0.1 s earlier, reached in 2 s (the explorer's old stop): the arm,
+    moving at 0.3 rad/s, runs on past it and comes back (a joint_trajectory_controller splines from
+    its current velocity). The new stop (stop_move: from the measured velocity, within the limits)
+    never reverses."""
+    from sm_sim.robot.motion import stop_move
+    old, new = ArmMotion(np.zeros(1), 0.1), ArmMotion(np.zeros(1), 0.1)
+    for m in (old, new):
+        m.command(np.array([1.0]), now=0.0, duration=1.0 / 0.3 * 1.875, smooth=True)   # peak 0.3 rad/s
+    t = old._seg.duration / 2
+    pos, vel = old.state(t)
+    measured = old.state(t - 0.1)[0]
+    old.command(measured, now=t, duration=2.0, smooth=True)
+    point, duration = stop_move(measured, old.state(t - 0.1)[1], [0.6], [0.5], lag=0.1)
+    new.command(point, now=t, duration=duration, smooth=True)
+    ts = np.linspace(t, t + 2.0, 401)
+    v_old = np.array([old.state(x)[1][0] for x in ts])
+    v_new = np.array([new.state(x)[1][0] for x in ts])
+    assert v_old.min() < -0.05 and np.array([old.state(x)[0][0] for x in ts]).max() > pos[0] + 0.05   # runs on, reverses
+    assert v_new.min() > -1e-9 and abs(new.state(t + duration)[1][0]) < 1e-9      # decelerates to rest, never back
 
 
 def test_a_lost_command_is_presumed_lost_after_a_finite_timeout_from_the_config():
@@ -675,7 +697,8 @@ def test_controller_check_refuses_a_velocity_controller_a_permuted_or_partial_jo
     j = ["a", "b", "c"]
     assert check_controller("/arm_controller", j, ["position"], None, j, "trajectory") == ""
     assert check_controller("/arm_controller", ["c", "a", "b"], ["position", "velocity"], None, j, "trajectory") == ""
-    assert "needs the 'position' command interface" in check_controller("/c", j, ["velocity"], None, j, "trajectory")
+    # a trajectory controller follows position trajectories whatever it commands (issue 23)
+    assert check_controller("/c", j, ["velocity"], None, j, "trajectory") == ""
     assert "rejects every goal" in check_controller("/c", j + ["d"], ["position"], None, j, "trajectory")
     assert check_controller("/fwd", j, None, "position", j, "forward") == ""
     assert "keep the arm moving" in check_controller("/fwd", j, None, "velocity", j, "forward")

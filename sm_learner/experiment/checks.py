@@ -114,7 +114,8 @@ class StallWatch:
         if any(n not in diagnostics for n in self.expected):
             self._since = now  # still starting up
             return None
-        if sig != self._signature:
+        if sig != self._signature or any(str(w).startswith("paused:") for w in waiting.values()):
+            # a paused explorer (a real arm that stopped) waits for its operator, however long
             self._signature, self._since = sig, now
             return None
         if self.timeout <= 0 or now - self._since < self.timeout:

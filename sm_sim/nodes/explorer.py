@@ -38,9 +38,7 @@ from sm_msgs_py.node import Latched, SmNode, run
 
 from sm_sim.babbling import COUNTERS, FlowControl, MotorSampler
 from sm_sim.ros import robot_io
-from sm_sim.robot.motion import SafeMotion
-
-
+from sm_sim.ros.robot_commander import RobotCommander
 
 
 class ExplorerNode(SmNode):
@@ -69,14 +67,11 @@ class ExplorerNode(SmNode):
         self.command_subscribers = int(self.param(
             "command_subscribers", 2, "robot mode: subscribers the command topic needs before the first command "
             "(the arm's controller and the bridge, and a recorder)", low=1))
+        self.controller_wait = float(self.param(
+            "controller_wait", 10.0, "robot mode: seconds the controller check waits for a controller to answer, "
+            "from the first subscriber of the command topic it sees", low=0.1, high=3600.0))
         self.robot: dict | None = None        # the bridge's command settings: robot mode
-        self.pub_robot = None
-        self.motion: SafeMotion | None = None
-        self.robot_pose: np.ndarray | None = None   # the arm's pose, from the bridge's status
-        self.start_checked = False
-        self.holds_sent = 0
-        self._controller: robot_io.ControllerCheck | None = None
-        self.controller_checked = False
+        self.commander: RobotCommander | None = None
         self.desc: codecs.WorldDescription | None = None
         self.sampler: MotorSampler | None = None
         self.flow = FlowControl(self.window, ack_timeout)
@@ -117,127 +112,88 @@ class ExplorerNode(SmNode):
         ctype = str(command.get("type", "trajectory"))
         if ctype not in robot_io.COMMAND_CLASSES:
             raise ContractError("parameters.command.type", ctype, f"must be one of {', '.join(robot_io.COMMAND_CLASSES)}")
-        self.robot = {"topic": str(command["topic"]), "type": ctype,
-                      "time_from_start": float(command.get("time_from_start", 1.0)),
-                      "start_tolerance": command.get("start_tolerance") or 0.0}
         if not command.get("max_velocity"):
             raise ContractError("parameters.command.max_velocity", command.get("max_velocity"),
                                 "a robot bridge must give joint speed limits (joints.max_velocity)")
-        self.motion = SafeMotion(self.desc.motor_low, self.desc.motor_high, command["max_velocity"],
-                                 command.get("max_acceleration"), command.get("max_step"),
-                                 self.robot["time_from_start"], np.random.default_rng(self.seed))
-        self._robot_since = time.monotonic()
-        if self.controller_check:
-            self._controller = robot_io.ControllerCheck(self, self.robot["topic"], self.desc.joint_names, ctype)
-        else:
-            self.controller_checked = True
-            self.get_logger().warning("controller_check is off: the controller behind "
-                                      f"{self.robot['topic']} is not checked (interface, joints, their order)")
+        self.robot = {"topic": str(command["topic"]), "type": ctype,
+                      "time_from_start": float(command.get("time_from_start", 1.0))}
+        self.commander = RobotCommander(self, self.desc, command, self.dry_run, self.controller_check,
+                                        self.controller_wait, np.random.default_rng(self.seed), self.clock_s)
+        self._robot_since = self.clock_s()
         self.per_message, self.window = 1, 1      # one command in flight
         # the bridge reports each command settled or failed within ack_timeout: no report by then
-        # means the command was lost (counted as presumed_lost), and the next one goes out
+        # means the command was lost (counted as presumed_lost), and the next one goes out; the
+        # wait runs on the controller's time (a speed slider stretches it)
         self.flow.window, self.flow.ack_timeout = 1, float(command.get("ack_timeout", 60.0))
         if self.dry_run:
             if self.rate <= 0:
                 self.rate = 2.0
             self.get_logger().info(f"DRY RUN: commands for {self.robot['topic']} are printed, not sent")
-        else:
-            self.pub_robot = self.create_publisher(robot_io.command_class(ctype), self.robot["topic"], topics.COMMAND_QOS)
         self.get_logger().info(f"robot mode: {ctype} commands on {self.robot['topic']}, one in flight, "
                                f"at least {self.robot['time_from_start']}s per move, max_velocity "
                                f"{command['max_velocity']} rad/s, ack_timeout {self.flow.ack_timeout:g}s")
 
+    def clock_s(self) -> float:
+        """The node's clock in seconds (follows /clock under use_sim_time, as the bridge does)."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _flow_now(self) -> float:
+        """The time the flow control's waits run on: the controller's (robot mode) or this process's."""
+        return self.commander.controller_time() if self.commander is not None else time.monotonic()
+
     def _send_robot(self) -> None:
-        r = self.robot
-        move = self.motion.plan()
-        text = (f"command {self.sent_commands}: {r['type']} on {r['topic']}: "
-                + ", ".join(f"{n}={v:.4f}" for n, v in zip(self.desc.joint_names, move.target))
-                + "; " + move.describe(self.desc.joint_names))
+        text = self.commander.send()
         if self.dry_run:
             self.get_logger().warning("dry run: " + text)   # warning: shown even at a quiet log level
-            return
-        self.get_logger().debug(text)
-        self.pub_robot.publish(robot_io.encode_command(move.target, self.desc.joint_names, r["type"], move.duration))
-
-    def _check_controller(self) -> bool:
-        """Before the first command: the controller must take positions for exactly the config's
-        joints (in its order, for Float64MultiArray). A dry run only warns when none answers."""
-        if self.controller_checked:
-            return True
-        verdict = self._controller.poll()
-        if verdict is None:
-            return False
-        if verdict and self.dry_run and self._controller.controller is None:
-            self.get_logger().warning(f"dry run: {verdict}")
-        elif verdict:
-            self.done = True
-            self.fail(f"refusing to start: {verdict}", 2)
-            return False
         else:
-            self.get_logger().info(f"controller {self._controller.controller}: position interface, joints as "
-                                   "configured")
-        self.controller_checked = True
-        return True
+            self.get_logger().debug(text)
 
-    def _check_start_pose(self) -> bool:
+    def _robot_ready(self) -> bool:
         """Before the first command: the controller checked, the arm's pose known (live) and
-        inside the box."""
-        if self.start_checked:
+        inside the box. A dry run goes on without a pose after 3 s (timing over the whole box)."""
+        c = self.commander
+        if not c.check_controller():
+            self.done = self.done or self.finished.is_set()   # a refusal ends the node (exit 2)
+            return False
+        if c.start_checked:
             return True
-        if not self._check_controller():
-            return False
-        if self.robot_pose is None:
-            if self.dry_run and time.monotonic() - self._robot_since < 3.0:
+        if c.pose is None and self.dry_run:
+            if self.clock_s() - self._robot_since < 3.0:
                 return False          # the bridge's first status (with the pose) may be on its way
-            if self.dry_run:
-                self.get_logger().warning("dry run: the arm's pose is unknown (no joint states via the bridge): "
-                                          "the first move is timed over the whole box")
-                self.start_checked = True
-            return self.dry_run
-        refusal = self.motion.check_start(self.robot_pose, self.robot["start_tolerance"], self.desc.joint_names)
-        if refusal:
-            self.done = True
-            self.fail(f"refusing to start: {refusal}", 2)
+            self.get_logger().warning("dry run: the arm's pose is unknown (no joint states via the bridge): "
+                                      "the first move is timed over the whole box")
+            c.start_checked = True
+            return True
+        if self.done:
             return False
-        self.get_logger().info("start pose inside the box: " + ", ".join(
-            f"{n}={v:.4f}" for n, v in zip(self.desc.joint_names, self.robot_pose)))
-        self.start_checked = True
-        return True
+        ok = c.check_start()
+        self.done = self.done or self.finished.is_set()
+        return ok
 
     def close(self) -> None:
-        """On any stop (Ctrl-C, the target reached, a failure), ask the controller to hold: a move to
-        the arm's last measured pose (marked ``sm_hold``: no sample), timed within the limits."""
-        if self.robot is None or self.dry_run or self.pub_robot is None:
-            return
-        pose = self.robot_pose if self.robot_pose is not None else self.motion.last_target
-        if pose is None:
-            return      # nothing was ever sent, and the pose is unknown
-        if self.robot["type"] == "trajectory":   # stay where the arm is, within the joint limits
-            msg = robot_io.encode_hold(pose, self.desc.joint_names, self.motion.plan(pose).duration)
-        else:
-            msg = robot_io.encode_command(pose, self.desc.joint_names, "forward")
-        try:
-            self.pub_robot.publish(msg)
-            self.holds_sent += 1
-            self.pub_robot.wait_for_all_acked(rclpy_duration(1.0))
-            self.get_logger().info(f"hold sent to {self.robot['topic']}")
-        except Exception as exc:  # noqa: BLE001 - best effort at shutdown, said so
-            self.get_logger().error(f"could not send the hold to {self.robot['topic']}: {exc}")
+        """On any stop (Ctrl-C, the target reached, a failure), ask the controller to hold: a stop
+        from the measured velocity within the limits (marked ``sm_hold``: no sample), never reversing."""
+        if self.commander is not None:
+            self.commander.hold()
 
     def on_sim_status(self, msg: DiagnosticArray) -> None:
         v = codecs.decode_metrics(msg, required=COUNTERS)
         for k in COUNTERS:
             if not (math.isfinite(v[k]) and 0 <= v[k] < 2**53):
                 raise ContractError(f"values[{k}]", v[k], "not a finite non-negative count")
-        warning = self.flow.report({k: int(v[k]) for k in COUNTERS}, time.monotonic())
+        warning = self.flow.report({k: int(v[k]) for k in COUNTERS}, self._flow_now())
         if warning:
             self.get_logger().warning(warning)
-        if self.desc is not None and v.get("pose_known") == 1.0:
-            pose = [v.get(f"pose.{i}") for i in range(len(self.desc.joint_names))]
+        if self.commander is not None and v.get("pose_known") == 1.0:
+            n = len(self.desc.joint_names)
+            pose = [v.get(f"pose.{i}") for i in range(n)]
+            vel = [v.get(f"vel.{i}") for i in range(n)]
             if all(x is not None and math.isfinite(x) for x in pose):
-                self.robot_pose = np.asarray(pose, dtype=np.float64)
-                if self.motion is not None and self.start_checked:
-                    self.motion.observe(self.robot_pose)
+                ok_vel = all(x is not None and math.isfinite(x) for x in vel)
+                self.commander.observe(np.asarray(pose, dtype=np.float64),
+                                       np.asarray(vel, dtype=np.float64) if ok_vel else None)
+            if not self.flow.in_flight:
+                self.commander.settled()
         if self.robot is not None and not self.dry_run and not self.done:
             self.tick()  # one command in flight: send the next as soon as the bridge reports this one
 
@@ -258,13 +214,13 @@ class ExplorerNode(SmNode):
         out = {"sent_messages": f.sent_messages, "sent_commands": f.sent_commands,
                "acknowledged": f.total("messages"), "valid": f.total("valid"), "in_flight": f.in_flight,
                "presumed_lost": f.lost_messages, "simulator_restarts": f.restarts}
-        if self.robot is not None:
-            out.update({"dry_run": float(self.dry_run), "holds_sent": self.holds_sent})
+        if self.commander is not None:
+            out.update(self.commander.counters())
         return out
 
     def _publisher(self):
-        if self.robot is not None:
-            return self.pub_robot
+        if self.commander is not None:
+            return self.commander.pub
         return self.pub_batch if self.per_message > 1 else self.pub_single
 
     def waiting_for(self) -> str:
@@ -276,8 +232,12 @@ class ExplorerNode(SmNode):
             return ""
         if not self.flow.seen:
             return "simulator status (simulator/status)"
-        if self.robot is not None and self.robot_pose is None and not self.start_checked:
-            return "the arm's start pose (joint states, via the bridge's status)"
+        if self.commander is not None:
+            blocked = self.commander.blocked()
+            if blocked:
+                return blocked
+            if self.commander.pose is None and not self.commander.start_checked:
+                return "the arm's start pose (joint states, via the bridge's status)"
         need = self.command_subscribers if self.robot is not None else self.subscribers
         matched = self._publisher().get_subscription_count()
         if matched < need:
@@ -304,20 +264,21 @@ class ExplorerNode(SmNode):
             return
         # a status from the simulator does not prove our command publisher has matched yet, and
         # the recorder must have matched too, or the bag would miss the first commands
-        if self.robot is not None:
-            if self.pub_robot.get_subscription_count() < self.command_subscribers:
+        if self.commander is not None:
+            if self.commander.pub.get_subscription_count() < self.command_subscribers:
                 return
-            if not self._check_start_pose():
+            if not self._robot_ready() or self.commander.blocked():
                 return
         elif self._publisher().get_subscription_count() < self.subscribers:
             return
-        now = time.monotonic()
+        now = self._flow_now()
         warning = self.flow.check_timeout(now)
         if warning:
             self.get_logger().warning(warning)
+        wall = time.monotonic()
         if self.rate > 0:
-            self._budget = min(self._budget + self.rate * (now - self._last_tick), max(self.rate, self.per_message))
-        self._last_tick = now
+            self._budget = min(self._budget + self.rate * (wall - self._last_tick), max(self.rate, self.per_message))
+        self._last_tick = wall
         if self.target and self.sim_valid >= self.target:
             self.done = True
             self.get_logger().info(f"target reached: {self.sim_valid} valid transitions "
@@ -357,15 +318,10 @@ class ExplorerNode(SmNode):
             self.done = True
             self._finish_at = now
             return
-        if self._budget >= 1.0 and self._check_start_pose():
+        if self._budget >= 1.0 and self._robot_ready():
             self._budget -= 1.0
             self._send_robot()
             self.flow.sent(1, now)
-
-
-def rclpy_duration(seconds: float):
-    from rclpy.duration import Duration
-    return Duration(seconds=seconds)
 
 
 def main() -> None:

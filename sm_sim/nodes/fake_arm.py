@@ -10,9 +10,13 @@ arm world calls the sensor position invalid, inside an object or outside the roo
 ground truth: the sensor's position (``/tip_position``, PointStamped) and the scene translation
 (``/scene_translation``, one message per change), which moves as an MM-, MMT- or MTM-like scene.
 
-A trajectory point with zero velocity and acceleration is followed as a rest-to-rest quintic (as
-joint_trajectory_controller does); the explorer's hold (``sm_hold``) or an empty trajectory stops
-the arm where it is.
+A trajectory point is followed as joint_trajectory_controller follows it: a quintic from the
+joints' current position, velocity and acceleration to the point, with zero velocity and
+acceleration there; so is the explorer's hold (``sm_hold``), which therefore must be computed from
+the arm's velocity (``hold_as_controller``, default on; off, or an empty trajectory: it stops at
+once). Its controller is a node of its own that declares what the real controller declares, can
+come up late, be deactivated by a protective stop, offer lifecycle services, and has a speed
+slider (:mod:`sm_sim.ros.arm_interface`).
 
 Realistic options (what real drivers do, README "Connect your arm"): ``clock_offset`` (the
 sensor's clock runs that many seconds ahead of the joint states'), ``position_only`` (NaN
@@ -25,6 +29,7 @@ from __future__ import annotations
 import collections
 
 import numpy as np
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from sm_msgs_py import graph, topics
@@ -33,6 +38,7 @@ from sm_msgs_py.node import SmNode, run
 
 from sm_sim import SimConfigError, make_world
 from sm_sim.ros import robot_io
+from sm_sim.ros.arm_interface import ArmInterface, declare_stand_in_parameters
 from sm_sim.robot.fake_arm import ArmMotion, SceneSchedule
 
 
@@ -40,7 +46,12 @@ class FakeArmNode(SmNode):
     def __init__(self) -> None:
         super().__init__(graph.ros_name("fake_arm"))
         p = self.param
-        controller = str(p("controller", "arm_controller", "controller name: /<controller>/joint_trajectory, /commands"))
+        stand_in = declare_stand_in_parameters(self)
+        self.hold_as_controller = bool(p("hold_as_controller", True, "follow the explorer's hold as a controller "
+                                         "does (from the current velocity); false: stop at once"))
+        speed = float(p("speed_scaling", 1.0, "the speed slider (0..1): moves stretch by it; published as "
+                        "/speed_scaling_state_broadcaster/speed_scaling", low=0.0, high=1.0,
+                        on_change=lambda v: self.io.set_scaling(v)))
         seed = int(p("seed", 0, "seed of the room, the scene translations and the joint-state noise", low=0))
         scene = str(p("scene", "MM", "how the scene moves: MM (never), MMT (every block_size pairs), MTM (every command)",
                        choices=("MM", "MMT", "MTM")))
@@ -84,11 +95,15 @@ class FakeArmNode(SmNode):
         self.commands = 0
         self._cache: tuple | None = None
         self._delayed: collections.deque = collections.deque()   # (publish at ns, scan, tip)
-        self.io = robot_io.ArmInterface(self, controller, self.names, self.on_command, self.on_command)
+        self.io = ArmInterface(self, self.names, self.on_command, self.on_command, stand_in,
+                               on_scaling=lambda v: self.motion.set_scaling(v, self.now_s()))
+        if speed < 1.0:
+            self.io.set_scaling(speed)
         self.create_timer(1.0 / js_rate, self.publish_joint_state)
         self.create_timer(1.0 / scan_rate, self.publish_scan)
         self._publish_scene(self.now_ns())
-        self.get_logger().info(f"fake arm: {self.io.trajectory_topic} / {self.io.forward_topic}, joints {self.names} "
+        self.get_logger().info(f"fake arm: {self.io.command_topic} ({self.io.type} controller "
+                               f"{stand_in['controller']}), joints {self.names} "
                                f"(published as {order}), scene {scene}, move_time {self.move_time}s, "
                                f"joint states {js_rate:g}/s, scans {scan_rate:g}/s; clock_offset "
                                f"{self.clock_offset_ns * 1e-9:g}s, position_only {self.position_only}, split "
@@ -99,9 +114,13 @@ class FakeArmNode(SmNode):
         return self.now_ns() * 1e-9
 
     def on_command(self, msg) -> None:
-        if robot_io.is_hold(msg):
-            self.motion.hold(self.now_s())
+        if robot_io.is_hold(msg) and (not self.hold_as_controller or not getattr(msg, "points", True)):
+            self.motion.stop_now(self.now_s())
             self.get_logger().info("hold: stopped")
+            return
+        if robot_io.is_setpoint(msg) or robot_io.is_hold(msg):   # a stream's setpoint, or a hold: no new scene
+            target, duration = robot_io.decode_command(msg, self.names)
+            self._follow(msg, target, duration)
             return
         target, duration = robot_io.decode_command(msg, self.names)
         out = (target < self.low) | (target > self.high)
@@ -113,8 +132,15 @@ class FakeArmNode(SmNode):
         if self.scene.before_command(self.commands):
             self._publish_scene(now)
         self.commands += 1
+        self._follow(msg, target, duration)
+
+    def _follow(self, msg, target: np.ndarray, duration) -> None:
+        """A trajectory point as joint_trajectory_controller follows it (a quintic from the joints'
+        current state); a forward value at once within move_time, as a position servo jumps."""
         smooth = isinstance(msg, JointTrajectory) and len(msg.points[-1].velocities) == len(self.names)
-        self.motion.command(target, now * 1e-9, duration, smooth=smooth)
+        if robot_io.is_setpoint(msg) or (isinstance(msg, Float64MultiArray) and robot_io.is_hold(msg)):
+            duration = 0.0      # a stream's next setpoint: the servo follows it within one tick
+        self.motion.command(np.clip(target, self.low, self.high), self.now_s(), duration, smooth=smooth)
 
     def _publish_scene(self, stamp: int) -> None:
         if self.publish_scene:
@@ -162,7 +188,8 @@ class FakeArmNode(SmNode):
                 self.io.tip.publish(tip)
 
     def counters(self) -> dict[str, float]:
-        return {"commands": self.commands}
+        return {"commands": self.commands, "controller_active": float(self.io.active),
+                "dropped_commands": self.io.dropped, "speed_scaling": self.io.scaling}
 
 
 def main() -> None:

@@ -26,6 +26,7 @@ from sm_msgs_py.node import SmNode, run
 
 from sm_sim import SimConfigError, make_world
 from sm_sim.ros import robot_io
+from sm_sim.ros.arm_interface import ArmInterface, declare_stand_in_parameters
 from sm_sim.robot.fake_arm import SceneSchedule
 from sm_sim.worlds.mujoco_robot import MujocoArmRobot
 
@@ -68,7 +69,9 @@ class MujocoArmNode(SmNode):
     def __init__(self) -> None:
         super().__init__(graph.ros_name("mujoco_arm"))
         p = self.param
-        controller = str(p("controller", "arm_controller", "controller name: /<controller>/joint_trajectory, /commands"))
+        stand_in = declare_stand_in_parameters(self)
+        self.hold_as_controller = bool(p("hold_as_controller", True, "follow the explorer's hold as a controller "
+                                         "does (from the current reference state); false: step to the measured pose"))
         seed = int(p("seed", 0, "seed of the room and of the scene translations", low=0))
         scene = str(p("scene", "MM", "how the room moves: MM (never), MMT (every block_size pairs), MTM (every command)",
                       choices=("MM", "MMT", "MTM")))
@@ -103,12 +106,12 @@ class MujocoArmNode(SmNode):
         self.holds = 0                          # the explorer's stop commands (sm_hold)
         self.late_s = 0.0                       # simulated time the node fell behind and gave up on
         self.t0_ns = self.now_ns()
-        self.io = robot_io.ArmInterface(self, controller, self.names, self.on_trajectory, self.on_forward)
+        self.io = ArmInterface(self, self.names, self.on_trajectory, self.on_forward, stand_in)
         self.create_timer(1.0 / rate, self.step_physics)
         self.create_timer(1.0 / js_rate, self.publish_joint_state)
         self.create_timer(1.0 / scan_rate, self.publish_scan)
         self._publish_scene(self.t0_ns)
-        self.get_logger().info(f"mujoco arm: {self.io.trajectory_topic} / {self.io.forward_topic}, joints {self.names}, scene {scene}, "
+        self.get_logger().info(f"mujoco arm: {self.io.command_topic} ({self.io.type} controller), joints {self.names}, scene {scene}, "
                                f"physics {rate:g}/s (timestep {self.robot.dt} s), joint states {js_rate:g}/s, scans "
                                f"{scan_rate:g}/s, rays {ray_frame}, gravity compensation {gravcomp}; "
                                f"room: {self.world.describe()}")
@@ -142,10 +145,15 @@ class MujocoArmNode(SmNode):
         self.commands += 1
 
     def on_trajectory(self, msg: JointTrajectory) -> None:
-        if robot_io.is_hold(msg):       # the explorer's stop: no sample follows, so the scene stays
-            self.hold()
+        if robot_io.is_hold(msg) and (not self.hold_as_controller or not msg.points):
+            self.hold()                 # the explorer's stop: no sample follows, so the scene stays
             return
         points = trajectory_points(msg, self.names)
+        if robot_io.is_hold(msg):       # followed as a controller follows any point (within the limits)
+            self.step_physics(self.now_ns())
+            self.holds += 1
+            self.robot.command(self.robot.time, [(t, np.clip(p, self.low, self.high), *rest) for t, p, *rest in points])
+            return
         for k, pt in enumerate(points):
             self._check_limits(pt[1], f"points[{k}].positions")
         stamp = self.now_ns()
@@ -172,7 +180,8 @@ class MujocoArmNode(SmNode):
         self._check_limits(target, "data")
         stamp = self.now_ns()
         self.step_physics(stamp)
-        self._before_command(stamp)
+        if not (robot_io.is_setpoint(msg) or robot_io.is_hold(msg)):   # a stream's setpoints change no scene
+            self._before_command(stamp)
         self.robot.forward(self.robot.time, target)
 
     def _publish_scene(self, stamp: int) -> None:

@@ -22,6 +22,7 @@ change (:meth:`Pairer.diagnosis`) and exits with code 3, so the launcher stops t
 """
 from __future__ import annotations
 
+import os
 import time
 from typing import Optional
 
@@ -58,6 +59,7 @@ class RobotBridgeNode(SmNode):
         self.pairer = Pairer(cfg)
         self.held_out = HeldOut(cfg.ground_truth.held_out) if cfg.ground_truth else None
         self.published = 0
+        self.setpoints = 0           # forward streams' intermediate setpoints (no sample each)
         self.held_transitions = 0
         self._rows: list = []
         self._status_at = 0.0
@@ -85,11 +87,21 @@ class RobotBridgeNode(SmNode):
         # the arm's streams arrive serialized and are read straight from their bytes (robot_io.decode_raw)
         self.create_subscription(JointState, cfg.joint_state_topic,
                                  self.guarded(cfg.joint_state_topic, self.on_joint_state), raw, raw=True)
+        # an image subscription holds few frames: the middleware's queue is outside the pairing's
+        # buffer, so it is kept small and counted against sensation.buffer_mb (a 640x480 frame: 0.9 MB)
+        sensation_qos = topics.SENSOR_QOS if cfg.sensation_type == "Image" else raw
+        self.queue_frames = sensation_qos.depth
         self.create_subscription(robot_io.sensation_class(cfg.sensation_type), cfg.sensation_topic,
-                                 self.guarded(cfg.sensation_topic, self.on_sensation), raw, raw=True)
+                                 self.guarded(cfg.sensation_topic, self.on_sensation), sensation_qos, raw=True)
         if cfg.ground_truth:
             self.create_subscription(PointStamped, cfg.ground_truth.topic,
                                      self.guarded(cfg.ground_truth.topic, self.on_ground_truth), raw, raw=True)
+        if cfg.speed_scaling_topic:   # the speed slider stretches the settle timeout (0: it never runs out)
+            from std_msgs.msg import Float64
+            from sm_sim.ros.robot_commander import STATE_QOS
+            for qos in STATE_QOS:
+                self.create_subscription(Float64, cfg.speed_scaling_topic,
+                                         self.guarded(cfg.speed_scaling_topic, self.on_speed_scaling), qos)
         self.create_timer(0.005, self.on_tick)
         self.create_timer(float(flush), self.flush)
         self.create_timer(0.1, lambda: self._publish_status(force=True))
@@ -114,6 +126,9 @@ class RobotBridgeNode(SmNode):
         if robot_io.is_hold(msg):  # the explorer's stop: no sample
             self.get_logger().info(f"hold (stop) command on {self.cfg.command_topic}")
             return
+        if robot_io.is_setpoint(msg):   # a forward stream on its way: its last setpoint is the command
+            self.setpoints += 1
+            return
         target, _ = robot_io.decode_command(msg, self.cfg.joint_names)
         out = (target < self.cfg.low) | (target > self.cfg.high)
         if out.any():
@@ -122,6 +137,13 @@ class RobotBridgeNode(SmNode):
                                 f"outside the configured limits [{self.cfg.low[i]}, {self.cfg.high[i]}]")
         self.pairer.command(target, self.now_ns())
         self._after()
+
+    def on_speed_scaling(self, msg) -> None:
+        top = 100.0 if self.cfg.speed_scaling_unit == "percent" else 1.0
+        v = float(msg.data)
+        if not np.isfinite(v) or v < 0 or v > top * 1.001:
+            raise ContractError("data", v, f"a speed scaling in {self.cfg.speed_scaling_unit} must lie in [0, {top:g}]")
+        self.pairer.speed_scaling(v / top, self.now_ns())
 
     def on_joint_state(self, msg: bytes) -> None:
         if self._stopping_since is not None:
@@ -136,6 +158,9 @@ class RobotBridgeNode(SmNode):
     def on_sensation(self, msg) -> None:
         if self._stopping_since is not None:
             return
+        if self.cfg.sensation_type == "Image":   # what the subscription's queue may hold comes off the budget
+            queued = self.queue_frames * len(msg)
+            self.pairer.buffer_bytes = max(len(msg), self.cfg.sensation_buffer_bytes - queued)
         values, stamp, why = robot_io.sensation_values(robot_io.decode_raw(msg, self.sensation_type), self.cfg)
         if self._silent:
             self._silent = False
@@ -225,9 +250,12 @@ class RobotBridgeNode(SmNode):
         c = self.pairer.counters()
         done = c["samples_done"]
         p = self.pairer
-        extra: dict[str, float] = {"pose_known": float(p.pose is not None)}
+        extra: dict[str, float] = {"pose_known": float(p.pose is not None), "setpoints": self.setpoints,
+                                   "speed_scaling": p.scaling}
         if p.pose is not None:
             extra.update({f"pose.{i}": float(v) for i, v in enumerate(p.pose)})
+        if p.velocity is not None:   # measured, or a finite difference where the driver gives none
+            extra.update({f"vel.{i}": float(v) for i, v in enumerate(p.velocity) if np.isfinite(v)})
         for stream, watch in p.latency.items():
             if watch.latency_ns is not None:
                 extra[f"latency.{stream}"] = watch.latency_ns * 1e-9
@@ -239,6 +267,18 @@ class RobotBridgeNode(SmNode):
                 "discarded": c["discarded"], "held_out": self.held_transitions,
                 "published": self.published, **{k: v for k, v in c.items() if k not in ("commands", "attempted",
                                                                                         "valid", "discarded")}}
+
+    def waiting_for(self) -> str:
+        """No joint states or no sensations at all: the arm's streams are not on this graph."""
+        p = self.pairer
+        where = (f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID') or '0'}, discovery "
+                 f"{os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')}")
+        if not p.joint_states:
+            return (f"joint states on {self.cfg.joint_state_topic} (none yet: is the arm's driver on this graph, "
+                    f"{where}?)")
+        if not p.sensations:
+            return f"sensations on {self.cfg.sensation_topic} (none yet: is the sensor's driver on this graph, {where}?)"
+        return ""
 
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()

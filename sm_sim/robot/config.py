@@ -83,7 +83,12 @@ class RobotConfig:
     image_resize: Optional[tuple[int, int]] = None  # (width, height) an image is resized to when paired
     invalid_rays: dict = field(default_factory=lambda: dict(RAY_DEFAULTS))
     sensation_buffer_bytes: int = 256 << 20        # bound of the buffered sensations
-    max_skew: float = 0.25                         # s: streams' latencies differing more fail as clock_skew
+    max_skew: float = 0.25                         # s: a stream stamped further ahead of the joint states fails as clock_skew
+    max_latency: float = 2.0                       # s: a stream arriving later than that after its stamp fails as latency
+    stream_rate: float = 100.0                     # Hz: forward commands stream setpoints along each move
+    program_running_topic: str = ""                # std_msgs/Bool: false pauses the explorer ('' = none)
+    speed_scaling_topic: str = ""                  # std_msgs/Float64: the speed slider ('' = none)
+    speed_scaling_unit: str = "fraction"           # fraction (0..1) | percent (0..100)
     latency_drift: float = 0.1                     # s: a stream's latency changing more warns
     transitions_max_bytes: int = 8 << 20           # one /sm/transitions message at most
     probe_per_joint: int = 8
@@ -220,12 +225,14 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
     if not isinstance(d, Mapping):
         raise RobotConfigError("robot config", type(d).__name__, "expected a YAML mapping")
     _known(d, "", {"name", "joints", "command", "joint_states", "sensation", "settle", "ground_truth", "probe",
-                   "transitions_per_message", "transitions_max_bytes", "motor_state", "segmentation", "clock"})
+                   "transitions_per_message", "transitions_max_bytes", "motor_state", "segmentation", "clock",
+                   "safety"})
     _known(d.get("joints"), "joints", {"names", "low", "high", "max_velocity", "max_acceleration", "continuous"})
-    _known(d.get("command"), "command", {"topic", "type", "time_from_start", "max_step"})
+    _known(d.get("command"), "command", {"topic", "type", "time_from_start", "max_step", "stream_rate"})
     _known(d.get("joint_states"), "joint_states", {"topic", "stamp_source", "stamp_bound"})
     _known(d.get("sensation"), "sensation", {"topic", "type", "size", "no_return", "stamp_source", "latency",
-                                             "invalid_rays", "buffer_mb", "resize"})
+                                             "invalid_rays", "buffer_mb", "resize", "max_latency"})
+    _known(d.get("safety"), "safety", {"program_running", "speed_scaling", "speed_scaling_unit"})
     _known(d.get("settle"), "settle", {"position_tolerance", "velocity_threshold", "settle_time", "timeout",
                                        "sensation_timeout", "silent_warning"})
     _known(d.get("ground_truth"), "ground_truth", {"topic", "dims", "held_out", "stamp_source"})
@@ -272,9 +279,17 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
     max_step = None
     if cmd.get("max_step") is not None:
         max_step = _positive_vector("command.max_step", cmd["max_step"], n)
-    elif command_type == "forward":
-        raise RobotConfigError("command.max_step", None, "is required with command.type=forward: a forward "
-                               "controller jumps to each target, so every step must be small")
+    # a forward controller jumps to each value it gets: the explorer streams setpoints along each
+    # move at this rate, within the limits (one jump per move would trip a protective stop)
+    stream_rate = _number("command.stream_rate", cmd.get("stream_rate", 100.0), positive=True)
+    if command_type == "forward" and not 10.0 <= stream_rate <= 1000.0:
+        raise RobotConfigError("command.stream_rate", stream_rate, "must be within 10..1000 Hz (setpoints per second "
+                               "for a forward controller; 100-500 is what ros2_control arms run at)")
+    safety = d.get("safety") or {}
+    program_running = _topic("safety.program_running", safety["program_running"]) if safety.get("program_running") else ""
+    speed_scaling = _topic("safety.speed_scaling", safety["speed_scaling"]) if safety.get("speed_scaling") else ""
+    scaling_unit = _choice("safety.speed_scaling_unit", safety.get("speed_scaling_unit", "fraction"),
+                           ("fraction", "percent"))
     js = _get(d, "joint_states", "", {"topic": "/joint_states"})
     js_source = _choice("joint_states.stamp_source", js.get("stamp_source", "header"), STAMP_SOURCES)
     js_bound = _number("joint_states.stamp_bound", js.get("stamp_bound", 0.005), nonneg=True)
@@ -341,6 +356,9 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
         joint_stamp_source=js_source, joint_stamp_bound=js_bound, sensation_stamp_source=s_source,
         sensation_latency=s_latency, image_resize=resize, invalid_rays=invalid_rays, sensation_buffer_bytes=int(buffer_mb * (1 << 20)),
         max_skew=_number("clock.max_skew", clock.get("max_skew", 0.25), positive=True),
+        max_latency=_number("sensation.max_latency", sens.get("max_latency", 2.0), positive=True),
+        stream_rate=stream_rate, program_running_topic=program_running, speed_scaling_topic=speed_scaling,
+        speed_scaling_unit=scaling_unit,
         latency_drift=_number("clock.latency_drift", clock.get("latency_drift", 0.1), positive=True),
         transitions_max_bytes=_int("transitions_max_bytes", d.get("transitions_max_bytes", 8 << 20), 1024))
     longest, j = cfg.longest_move()

@@ -3,35 +3,48 @@
 A ``forward_velocity_controller`` takes the same ``Float64MultiArray`` as a position controller:
 targets would become rad/s and the arm would keep moving after a stop. A joint order that differs
 from the controller's permutes the targets while the limit check, in the config's order, passes.
-A trajectory controller given a subset of its joints rejects every goal. The explorer reads the
-controller's parameters through the standard parameter service (``joints``, and
-``command_interfaces`` for joint_trajectory_controller or ``interface_name`` for the forward
-command controllers) and refuses to start on any of these.
+A trajectory controller given a subset of its joints rejects every goal, and one with
+``interpolation_method: none`` jumps to each point instead of interpolating. A trajectory
+controller follows position trajectories whatever its command interface (position, velocity or
+effort, through its PID), so that is accepted. An inactive controller (a lifecycle node that says
+so) drops every command.
+
+The explorer reads these parameters one name per ``get_parameters`` request: rclcpp and rclpy both
+answer a request naming any undeclared parameter with an empty list, and no real controller
+declares all of them (joint_trajectory_controller has no ``interface_name``, the forward command
+controllers no ``command_interfaces``).
 """
 from __future__ import annotations
 
 from typing import Optional, Sequence
 
-CONTROLLER_PARAMETERS = ("joints", "command_interfaces", "interface_name")
+CONTROLLER_PARAMETERS = ("joints", "command_interfaces", "interface_name", "interpolation_method")
+ACTIVE = "active"
+FIX_OFF = "-p explorer.controller_check=false"   # the sm-launch spelling (a node's own: controller_check:=false)
 
 
 def check_controller(node: str, joints: Optional[Sequence[str]], command_interfaces: Optional[Sequence[str]],
-                     interface_name: Optional[str], config_joints: Sequence[str], command_type: str) -> str:
-    """'' when the controller ``node`` fits the config, else the refusal naming what differs."""
+                     interface_name: Optional[str], config_joints: Sequence[str], command_type: str,
+                     interpolation_method: Optional[str] = None, state: Optional[str] = None) -> str:
+    """'' when the controller ``node`` fits the config, else the refusal naming what differs.
+    ``state``: its lifecycle state where the graph shows one (None: not shown)."""
     want = list(config_joints)
     if not joints:
         return f"controller {node}: has no 'joints' parameter (is it a ros2_control controller?)"
+    if state is not None and state != ACTIVE:
+        return (f"controller {node}: lifecycle state {state!r}: an inactive controller drops every command; activate "
+                f"it (ros2 control switch_controllers --activate {node.rsplit('/', 1)[-1]}) and start again")
     have = list(joints)
-    interfaces = list(command_interfaces or ([interface_name] if interface_name else []))
     if command_type == "trajectory":
-        if interfaces and "position" not in interfaces:
-            return (f"controller {node}: command_interfaces={interfaces}: a trajectory of positions needs the "
-                    f"'position' command interface")
+        if interpolation_method == "none":
+            return (f"controller {node}: interpolation_method='none': it would jump to each target instead of "
+                    f"following the planned move; set interpolation_method: splines")
         if set(have) != set(want):
             return (f"controller {node}: joints={have} but the config's joints.names={want}: a trajectory controller "
                     f"rejects every goal that does not name all its joints (missing {sorted(set(have) - set(want))}, "
                     f"unknown {sorted(set(want) - set(have))})")
         return ""
+    interfaces = list(command_interfaces or ([interface_name] if interface_name else []))
     if interfaces != ["position"]:
         return (f"controller {node}: interface_name={interface_name!r}: Float64MultiArray targets are positions "
                 f"only for a position controller (forward_position_controller); a velocity controller would take "

@@ -22,19 +22,26 @@ joint_states:
 sensation:
   topic: /camera/color/image_raw
   type: Image                    # rgb8, bgr8, mono8, 32FC3; kept raw until paired
-  size: 2700                     # 3 x pixels: a 30 x 30 image (resize on the camera driver)
+  size: 2700                     # 3 x pixels: the 30 x 30 image of resize below
+  resize: [30, 30]               # width, height: realsense2_camera cannot scale to this; the bridge does, when paired
   stamp_source: header
   latency: 0.0                   # s between capture and stamp, for a camera that stamps at publish time
-  buffer_mb: 256
+  max_latency: 2.0               # s: frames may arrive this much later after their stamps than joint states do
+  buffer_mb: 256                 # the bridge's frames, and the few its subscription queues
 settle:
   position_tolerance: 0.005      # rad: a few times the encoders' noise
   velocity_threshold: 0.01       # rad/s, judged over the whole hold window
   settle_time: 0.2               # s of joint states within tolerance and still
-  timeout: 10.0                  # s: longer than the longest move (1.875 * 0.4 / 0.3 = 2.5 s) plus settle_time, 2x margin
+  timeout: 10.0                  # s of the controller's time (the speed slider stretches it): longer than the
+                                 # longest move (1.875 * 0.4 / 0.3 = 2.5 s) plus settle_time, 2x margin
   sensation_timeout: 1.0
   silent_warning: 2.0
+safety:                          # ur_robot_driver's: a stopped program pauses the explorer; the slider stretches waits
+  program_running: /io_and_status_controller/robot_program_running      # std_msgs/Bool
+  speed_scaling: /speed_scaling_state_broadcaster/speed_scaling         # std_msgs/Float64
+  speed_scaling_unit: fraction   # fraction (0..1) or percent (0..100): check with ros2 topic echo
 clock:
-  max_skew: 0.1                  # s: the camera's clock may differ this much from the joint states'
+  max_skew: 0.1                  # s: the camera's stamps may run this far ahead of the joint states'
   latency_drift: 0.1
 motor_state: command
 transitions_per_message: 100

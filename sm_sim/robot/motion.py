@@ -88,3 +88,59 @@ class SafeMotion:
         duration = move_duration(step, self.max_velocity, self.max_acceleration, self.minimum)
         self.last_target = t.copy()
         return Move(t, duration, peak_velocity(step, duration), step)
+
+
+# ------------------------------------------------------------------------ what a controller does
+class Quintic:
+    """The quintic joint_trajectory_controller interpolates from its current state (position,
+    velocity, acceleration) to a point with zero velocity and acceleration, reached after
+    ``duration`` s: per joint, p(t) = sum c_k t^k with both ends' conditions met."""
+
+    def __init__(self, p0, v0, a0, p1, duration: float) -> None:
+        p0, v0, a0, p1 = (np.asarray(x, dtype=np.float64) for x in (p0, v0, a0, p1))
+        self.duration = T = max(float(duration), 1e-9)
+        h = p1 - p0
+        self.c = np.stack([p0, v0, a0 / 2, (20 * h - 12 * v0 * T - 3 * a0 * T * T) / (2 * T ** 3),
+                           (-30 * h + 16 * v0 * T + 3 * a0 * T * T) / (2 * T ** 4),
+                           (12 * h - 6 * v0 * T - a0 * T * T) / (2 * T ** 5)])
+        self.target = p1
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration ``t`` s into the move (held at the target after it)."""
+        if t >= self.duration:
+            return self.target.copy(), np.zeros_like(self.target), np.zeros_like(self.target)
+        t = max(0.0, t)
+        c = self.c
+        pos = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))))
+        vel = c[1] + t * (2 * c[2] + t * (3 * c[3] + t * (4 * c[4] + t * 5 * c[5])))
+        acc = 2 * c[2] + t * (6 * c[3] + t * (12 * c[4] + t * 20 * c[5]))
+        return pos, vel, acc
+
+
+STOP_MINIMUM_S = 0.2     # the shortest stop (a controller cannot stop in no time)
+
+
+def stop_move(pose, velocity, max_acceleration, max_velocity, lag: float = 0.1,
+              minimum: float = STOP_MINIMUM_S) -> tuple[np.ndarray, float]:
+    """The hold that stops a moving arm without reversing: (point, seconds). From (p, v), a
+    quintic to p + v T / 2 with zero end velocity and acceleration has the velocity profile
+    v (1 - s)^2 (1 + 2 s), s = t / T: it never changes sign, and its largest deceleration is
+    1.5 |v| / T, so T = 1.5 |v| / a_max (per joint, the largest). ``lag`` (s): how old the
+    measured pose is; the arm moved on meanwhile, so the point lies that much further on.
+    Without an acceleration limit, a_max is taken as 2 x max_velocity per second."""
+    p = np.asarray(pose, dtype=np.float64)
+    v = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
+    a = (np.asarray(max_acceleration, dtype=np.float64) if max_acceleration is not None
+         else 2.0 * np.asarray(max_velocity, dtype=np.float64))
+    duration = max(minimum, float(np.max(1.5 * np.abs(v) / a)) if v.size else minimum)
+    return p + v * (lag + duration / 2.0), duration
+
+
+def setpoints(start, target, duration: float, rate: float) -> np.ndarray:
+    """A forward controller's stream for one rest-to-rest move: the quintic's positions at
+    ``rate`` Hz from the first tick after the start to the target (its last row, exactly)."""
+    n = max(1, int(np.ceil(duration * rate)))
+    q = Quintic(start, np.zeros_like(np.asarray(start, np.float64)), np.zeros_like(np.asarray(start, np.float64)),
+                target, duration)
+    rows = [q.at((k + 1) / rate)[0] for k in range(n - 1)] + [np.asarray(target, dtype=np.float64)]
+    return np.stack(rows)

@@ -58,7 +58,7 @@ import numpy as np
 from .config import RAY_DEFAULTS, RobotConfig
 
 # Why a sample (one command) failed; a discarded pair is counted under its failed half's reason.
-SAMPLE_FAILURES = ("timeout", "joint_missing", "invalid_joint_state", "zero_stamp", "clock_skew",
+SAMPLE_FAILURES = ("timeout", "joint_missing", "invalid_joint_state", "zero_stamp", "clock_skew", "latency",
                    "sensation_missing", "invalid_reading", "ground_truth_missing", "preempted", "moved")
 # Why an input message was rejected (it changes nothing else).
 MESSAGE_REJECTS = ("joint_missing", "invalid_joint_state", "stamp_backwards", "zero_stamp", "invalid_reading",
@@ -77,8 +77,13 @@ FIXES = {
     "invalid_joint_state": "the joint states carry NaN positions or mismatched arrays: check the arm's driver",
     "zero_stamp": "a stream has zero header stamps (its driver does not stamp): set stamp_source: arrival "
                   "for it (joint_states, sensation or ground_truth)",
-    "clock_skew": "the sensor's clock and the joint states' disagree by more than clock.max_skew: synchronise "
-                  "the machines' clocks (chrony, PTP) or set sensation.stamp_source: arrival",
+    "clock_skew": "the sensor's stamps run ahead of the joint states' by more than clock.max_skew (its clock is "
+                  "ahead: a reading taken before settling would look as if taken after): synchronise the "
+                  "machines' clocks (chrony, PTP), or set sensation.stamp_source: arrival if its stamps are wrong",
+    "latency": "the sensor's messages arrive later after their stamps than the joint states' do, by more than "
+               "sensation.max_latency: a slow link or a loaded driver (or a clock that runs behind); stamps that "
+               "are right still pair correctly, later: raise sensation.max_latency (and settle.sensation_timeout "
+               "above it), or find what delays the sensor's messages (stamp_source: arrival would make it worse)",
     "sensation_missing": "no sensation stamped after settling arrived within settle.sensation_timeout: check the "
                          "sensor's topic and rate, and whether its clock runs behind the joint states'",
     "invalid_reading": "the readings are unusable (NaN or out-of-range rays, wrong size or encoding): check "
@@ -278,6 +283,12 @@ class Pairer:
         self.bound_ns = int(round(config.joint_stamp_bound * 1e9))
         self.latency_ns = int(round(config.sensation_latency * 1e9))
         self.max_skew_ns = int(round(config.max_skew * 1e9))
+        self.max_latency_ns = int(round(config.max_latency * 1e9))
+        # the speed slider (ur_robot_driver's speed scaling): the controller's own time runs at
+        # scaling x wall time, and so does the settle timeout's (0: paused, it never times out)
+        self.scaling = 1.0
+        self._scaled_ns = 0.0                # settle time elapsed since the command, in controller time
+        self._scaling_min = 1.0              # the lowest scaling seen during the current move
         self.drift_ns = int(round(config.latency_drift * 1e9))
         self.buffer_bytes = int(config.sensation_buffer_bytes)
         self.gt_dims = config.ground_truth.dims if config.ground_truth else 0
@@ -293,6 +304,7 @@ class Pairer:
         self.discards: Counter[str] = Counter()      # per discarded pair
         self.rejected: Counter[str] = Counter()      # per rejected message
         self.joint_states = 0
+        self.foreign_joint_states = 0      # JointStates naming none of the configured joints (ignored)
         self.sensations = 0
         self.dropped_sensations = 0        # buffered, then dropped: the buffer's bound
         self.consecutive_failures = 0      # samples failed since the last good one
@@ -302,6 +314,8 @@ class Pairer:
         self.warnings: collections.deque[str] = collections.deque(maxlen=FINISHED_KEPT)  # for the bridge's log
         self.latency = {"joint_states": LatencyWatch(), "sensation": LatencyWatch(), "ground_truth": LatencyWatch()}
         self.pose: Optional[np.ndarray] = None       # the latest merged joint positions (config order)
+        self.velocity: Optional[np.ndarray] = None   # their velocities (a finite difference where NaN)
+        self._last_obs: Optional[tuple[int, np.ndarray]] = None
         self._sample: Optional[Sample] = None
         self._phase = "idle"               # idle | moving | waiting
         self._command_arrival = 0
@@ -355,7 +369,8 @@ class Pairer:
     def counters(self) -> dict[str, int]:
         out = {"commands": self.commands, "rests": self.rests, "samples_done": self.samples_done, "samples_ok": self.samples_ok,
                "attempted": self.attempted, "valid": self.valid, "discarded": self.discarded,
-               "joint_states": self.joint_states, "sensations": self.sensations,
+               "joint_states": self.joint_states, "foreign_joint_states": self.foreign_joint_states,
+               "sensations": self.sensations,
                "rejected_messages": sum(self.rejected.values()), "consecutive_failures": self.consecutive_failures,
                "dropped_sensations": self.dropped_sensations, "buffered_sensation_bytes": self._sens_bytes}
         out.update({f"failed.{k}": self.failures[k] for k in SAMPLE_FAILURES})
@@ -389,7 +404,17 @@ class Pairer:
 
     # ------------------------------------------------------------------ inputs
     def _clock(self, arrival_ns: int) -> None:
-        self.now_ns = max(self.now_ns, int(arrival_ns))
+        now = max(self.now_ns, int(arrival_ns))
+        if self._phase == "moving":
+            self._scaled_ns += (now - self.now_ns) * self.scaling
+        self.now_ns = now
+
+    def speed_scaling(self, value: float, arrival_ns: int) -> None:
+        """The speed slider's latest value (a fraction, 0..1): moves and the settle timeout stretch by it."""
+        self._clock(arrival_ns)
+        self.scaling = min(max(float(value), 0.0), 1.0)
+        if self._phase == "moving":
+            self._scaling_min = min(self._scaling_min, self.scaling)
 
     def command(self, target: Sequence[float], arrival_ns: int) -> None:
         """A motor command was sent to the arm (joint positions in the config's joint order). With
@@ -409,6 +434,7 @@ class Pairer:
         self.commands += 1
         self._phase = "moving"
         self._command_arrival = self.now_ns
+        self._scaled_ns, self._scaling_min = 0.0, self.scaling
         self._win.clear()
         self._last_issue = self._wait_issue = None
         self._closest = None
@@ -474,7 +500,8 @@ class Pairer:
         if header_stamp == 0 and self.cfg.joint_stamp_source == "header":
             return "zero_stamp"
         if not present.size:
-            return "joint_missing"
+            self.foreign_joint_states += 1   # another device's JointState (a gripper's): not ours, not a fault
+            return None
         pos = pos_all[src]
         if not np.isfinite(pos).all():
             return "invalid_joint_state"
@@ -498,6 +525,10 @@ class Pairer:
 
     def _observe(self, stamp: int, pos: np.ndarray, vel: np.ndarray) -> None:
         self.pose = pos
+        prev = self._last_obs
+        diff = (pos - prev[1]) / ((stamp - prev[0]) * 1e-9) if prev is not None and stamp > prev[0] else np.zeros_like(pos)
+        self.velocity = np.where(np.isfinite(vel), vel, diff)
+        self._last_obs = (stamp, pos)
         if self.stillness:
             self._observe_still(stamp, pos, vel)
             return
@@ -727,20 +758,29 @@ class Pairer:
                                  f"(clock.latency_drift={self.cfg.latency_drift:g} s)")
             w.baseline = w.latency_ns
 
-    def _skewed(self, stream: str) -> str:
-        """'' when the stream's clock agrees with the joint states' within max_skew, else why not."""
+    def _skewed(self, stream: str) -> tuple[str, str]:
+        """('', '') when the stream's stamps can be trusted against the joint states', else (the
+        failure, why). Only a stream stamped *ahead* of the joint states by more than
+        clock.max_skew mis-pairs (a reading taken before settling looks as if taken after): that is
+        ``clock_skew``. One that arrives late (transport, a loaded driver, or a clock behind) pairs
+        correctly, only later, until sensation.max_latency: beyond it the sample fails as ``latency``."""
         skew = self.skew_ns(stream)
-        if skew is None or abs(skew) <= self.max_skew_ns:
-            return ""
-        return (f"the {stream} stamps are {abs(skew) * 1e-9:.3f} s {'behind' if skew > 0 else 'ahead of'} the joint "
-                f"states' (latency arrival - stamp: {stream} {self.latency[stream].latency_ns * 1e-9:.3f} s, joint "
-                f"states {self.latency['joint_states'].latency_ns * 1e-9:.3f} s; clock.max_skew="
-                f"{self.cfg.max_skew:g} s)")
+        if skew is None:
+            return "", ""
+        lat = (f"latency arrival - stamp: {stream} {self.latency[stream].latency_ns * 1e-9:.3f} s, joint "
+               f"states {self.latency['joint_states'].latency_ns * 1e-9:.3f} s")
+        if skew < -self.max_skew_ns:
+            return "clock_skew", (f"the {stream} stamps are {-skew * 1e-9:.3f} s ahead of the joint states' ({lat}; "
+                                  f"clock.max_skew={self.cfg.max_skew:g} s)")
+        if skew > self.max_latency_ns:
+            return "latency", (f"the {stream} arrives {skew * 1e-9:.3f} s later than the joint states after its stamp "
+                               f"({lat}; sensation.max_latency={self.cfg.max_latency:g} s)")
+        return "", ""
 
     def tick(self, arrival_ns: int) -> None:
         """Advance the arrival clock: discard a sample that has waited too long."""
         self._clock(arrival_ns)
-        if self._phase == "moving" and self.now_ns - self._command_arrival > self.settle_timeout_ns:
+        if self._phase == "moving" and self._scaled_ns > self.settle_timeout_ns:
             self._fail(self._last_issue or "timeout", self._moving_detail())
         elif self._phase == "waiting" and self.now_ns - self._settled_arrival > self.sensation_timeout_ns:
             self._fail_waiting()
@@ -749,7 +789,7 @@ class Pairer:
         c = self._closest
         if c is None:
             return (f"no usable joint state within settle.timeout={self.cfg.settle_timeout:g} s "
-                    f"(last rejection: {self._last_issue or 'none'})")
+                    f"(last rejection: {self._last_issue or 'none'})" + self._scaling_note())
         _, err, speed = c
         j = int(np.argmax(np.abs(err) / self.tol))
         text = (f"closest approach: {self.names[j]} {abs(err[j]):.4g} rad from the target "
@@ -758,14 +798,22 @@ class Pairer:
             k = int(np.nanargmax(speed / self.vthr))
             text += (f", still moving at {speed[k]:.4g} rad/s ({self.names[k]}; settle.velocity_threshold "
                      f"{self.vthr[k]:g}) over the hold window")
-        return text
+        return text + self._scaling_note()
+
+    def _scaling_note(self) -> str:
+        """The speed slider, when it was below full during the move (the timeout stretched by it)."""
+        if self._scaling_min >= 0.999:
+            return ""
+        wall = (self.now_ns - self._command_arrival) * 1e-9
+        return (f"; the speed scaling was down to {100 * self._scaling_min:.0f} % (now {100 * self.scaling:.0f} %): "
+                f"{wall:.1f} s of wall time were {self._scaled_ns * 1e-9:.1f} s of the controller's")
 
     def _fail_waiting(self) -> None:
         s = self._sample
         stream = "sensation" if s.sensation is None else "ground_truth"
-        skew = self._skewed(stream)
-        if skew:
-            self._fail("clock_skew", skew)
+        reason, detail = self._skewed(stream)
+        if reason:
+            self._fail(reason, detail)
         elif self._wait_issue:
             self._fail(self._wait_issue, f"the {stream} has zero header stamps")
         else:
@@ -807,9 +855,9 @@ class Pairer:
         if s.sensation is None:
             if not self._sens:
                 return
-            skew = self._skewed("sensation")
-            if skew:
-                self._fail("clock_skew", skew)
+            reason, detail = self._skewed("sensation")
+            if reason:
+                self._fail(reason, detail)
                 return
             if self.stillness and not self._rest_holds(self._sens, s.settled_stamp_ns, "sensation"):
                 return
@@ -836,9 +884,9 @@ class Pairer:
         if self.gt_dims and s.ground_truth is None:
             if not self._gt:
                 return
-            skew = self._skewed("ground_truth")
-            if skew:
-                self._fail("clock_skew", skew)
+            reason, detail = self._skewed("ground_truth")
+            if reason:
+                self._fail(reason, detail)
                 return
             if self.stillness and not self._rest_holds(self._gt, s.settled_stamp_ns, "ground truth"):
                 return

@@ -162,7 +162,7 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
 
 def _feed(pairer: Pairer, cfg: RobotConfig, topic: str, msg: Any, log_time: int) -> None:
     if topic == cfg.command_topic:
-        if robot_io.is_hold(msg):
+        if robot_io.is_hold(msg) or robot_io.is_setpoint(msg):
             return
         target, _ = robot_io.decode_command(msg, cfg.joint_names)
         out = (target < cfg.low) | (target > cfg.high)

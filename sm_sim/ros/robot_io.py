@@ -16,7 +16,7 @@ from sensor_msgs.msg import Image, JointState, LaserScan
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from sm_msgs_py import cdr, codecs, topics
+from sm_msgs_py import cdr, codecs
 from sm_msgs_py.bag import deserialize
 from sm_msgs_py.codecs import stamp_from_ns, stamp_to_ns
 from sm_msgs_py.errors import ContractError
@@ -66,6 +66,10 @@ def robot_world_description(cfg: RobotConfig) -> codecs.WorldDescription:
                                 "max_velocity": _floats(cfg.max_velocity), "max_acceleration": _floats(cfg.max_acceleration),
                                 "max_step": _floats(cfg.max_step),
                                 "start_tolerance": _floats(cfg.position_tolerance),
+                                "stream_rate": cfg.stream_rate,
+                                "safety": {"program_running": cfg.program_running_topic,
+                                           "speed_scaling": cfg.speed_scaling_topic,
+                                           "speed_scaling_unit": cfg.speed_scaling_unit},
                                 # the bridge reports every command within settle.timeout + sensation_timeout:
                                 # no report after this (and a margin) means the command was lost
                                 "ack_timeout": cfg.settle_timeout + cfg.sensation_timeout + 2.0},
@@ -102,11 +106,33 @@ def encode_command(positions: Sequence[float], joint_names: Sequence[str], comma
 
 
 HOLD_FRAME = "sm_hold"   # header.frame_id of the explorer's stop command: the bridge takes no sample
+SETPOINT_LABEL = "sm_setpoint"   # layout label of a forward stream's intermediate setpoints: no sample
 
 
 def is_hold(msg: Any) -> bool:
-    """The explorer's stop (a trajectory marked ``sm_hold``), or an empty JointTrajectory: no sample."""
+    """The explorer's stop (a trajectory marked ``sm_hold``, a forward setpoint labelled so), or an
+    empty JointTrajectory: no sample."""
+    if isinstance(msg, Float64MultiArray):
+        return bool(msg.layout.dim) and msg.layout.dim[0].label == HOLD_FRAME
     return isinstance(msg, JointTrajectory) and (not msg.points or msg.header.frame_id == HOLD_FRAME)
+
+
+def is_setpoint(msg: Any) -> bool:
+    """One of a forward stream's intermediate setpoints (the last one, the target, is the command)."""
+    return isinstance(msg, Float64MultiArray) and bool(msg.layout.dim) and msg.layout.dim[0].label == SETPOINT_LABEL
+
+
+def encode_setpoint(positions: Sequence[float], joint_names: Sequence[str], label: str = SETPOINT_LABEL) -> Float64MultiArray:
+    """A forward controller's setpoint on the way (its values are what any forward controller
+    reads; the label only tells this stack's bridge it is not a command to sample)."""
+    msg = encode_command(positions, joint_names, "forward")
+    msg.layout.dim[0].label = label
+    return msg
+
+
+def encode_hold_setpoint(positions: Sequence[float], joint_names: Sequence[str]) -> Float64MultiArray:
+    """The last setpoint of a forward stop: where the arm comes to rest (no sample)."""
+    return encode_setpoint(positions, joint_names, HOLD_FRAME)
 
 
 def encode_hold(positions: Sequence[float], joint_names: Sequence[str], duration: float) -> JointTrajectory:
@@ -227,103 +253,3 @@ def encode_point(p: Sequence[float], stamp_ns: int, frame_id: str = "base") -> P
 def point_values(msg: PointStamped | cdr.PointStampedData) -> tuple[np.ndarray, int]:
     p = msg if isinstance(msg, tuple) else msg.point
     return np.array([p.x, p.y, p.z]), _stamp_ns(msg)
-
-
-# ------------------------------------------------------------------ the controller behind the command topic
-class ControllerCheck:
-    """Reads the parameters of every node subscribed to the command topic (other than this stack's
-    own) through the standard parameter service and checks the controller among them
-    (:func:`sm_sim.robot.controller.check_controller`). :meth:`poll` returns None while waiting,
-    '' when a fitting controller answered, else why the arm must not be commanded."""
-
-    OWN = {"sm_robot", "sm_recorder", "sm_explorer"}
-
-    def __init__(self, node: Any, topic: str, joint_names: Sequence[str], command_type: str,
-                 timeout: float = 10.0) -> None:
-        import time as _time
-        self.node, self.topic, self.joints, self.type = node, topic, list(joint_names), command_type
-        self._time = _time.monotonic
-        self.deadline = self._time() + timeout
-        self.futures: dict[str, Any] = {}
-        self.clients: list = []
-        self.answers: dict[str, str] = {}
-        self.controller: Optional[str] = None
-
-    def _ask(self) -> None:
-        from rcl_interfaces.srv import GetParameters
-        from sm_sim.robot.controller import CONTROLLER_PARAMETERS
-        for info in self.node.get_subscriptions_info_by_topic(self.topic):
-            name = info.node_name
-            if name in self.OWN or name == self.node.get_name():
-                continue
-            ns = info.node_namespace.rstrip("/")
-            full = f"{ns}/{name}"
-            if full in self.futures:
-                continue
-            client = self.node.create_client(GetParameters, f"{full}/get_parameters")
-            self.clients.append(client)
-            if client.service_is_ready() or client.wait_for_service(timeout_sec=0.0):
-                self.futures[full] = client.call_async(GetParameters.Request(names=list(CONTROLLER_PARAMETERS)))
-            else:
-                self.clients.pop()
-                self.node.destroy_client(client)
-
-    @staticmethod
-    def _values(response: Any) -> dict:
-        from rcl_interfaces.msg import ParameterType
-        out: dict = {}
-        for key, v in zip(("joints", "command_interfaces", "interface_name"), response.values):
-            if v.type == ParameterType.PARAMETER_STRING_ARRAY:
-                out[key] = list(v.string_array_value)
-            elif v.type == ParameterType.PARAMETER_STRING:
-                out[key] = v.string_value
-            else:
-                out[key] = None
-        return out
-
-    def poll(self) -> Optional[str]:
-        from sm_sim.robot.controller import check_controller
-        self._ask()
-        for full, fut in self.futures.items():
-            if full in self.answers or not fut.done():
-                continue
-            try:
-                vals = self._values(fut.result())
-            except Exception as exc:  # noqa: BLE001 - a node without parameters: not a controller
-                self.answers[full] = f"no parameters ({exc})"
-                continue
-            if not vals.get("joints"):
-                self.answers[full] = "no 'joints' parameter"
-                continue
-            self.controller = full
-            return check_controller(full, vals["joints"], vals.get("command_interfaces"), vals.get("interface_name"),
-                                    self.joints, self.type)
-        if self._time() < self.deadline:
-            return None
-        subs = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in self.node.get_subscriptions_info_by_topic(self.topic)]
-        return (f"no ros2_control controller found among the subscribers of {self.topic} ({subs}; answers "
-                f"{self.answers or 'none'}): check the controller is loaded and active, or for an arm without "
-                f"ros2_control set -p explorer.controller_check:=false")
-
-
-class ArmInterface:
-    """What a stand-in arm shows the graph as a ros2_control arm would: the controller's two command
-    topics, its parameters (``joints``, ``command_interfaces``, ``interface_name``: what the explorer's
-    controller check reads), /joint_states, the sensor's topics and the scene's translations.
-    sm-fake-arm and sm-mujoco-arm differ only in what happens behind it."""
-
-    def __init__(self, node: Any, controller: str, joint_names: Sequence[str], on_trajectory: Any,
-                 on_forward: Any) -> None:
-        node.declare_parameter("joints", list(joint_names))
-        node.declare_parameter("command_interfaces", ["position"])
-        node.declare_parameter("interface_name", "position")
-        self.joint_states = node.create_publisher(JointState, topics.ROBOT_JOINT_STATES, topics.COMMAND_QOS)
-        self.scan = node.create_publisher(LaserScan, topics.ROBOT_SCAN, topics.SENSOR_QOS)
-        self.tip = node.create_publisher(PointStamped, topics.ROBOT_TIP, topics.SENSOR_QOS)
-        self.scene = node.create_publisher(PointStamped, topics.ROBOT_SCENE, topics.HISTORY_QOS)
-        self.trajectory_topic = topics.controller_topic(controller, "trajectory")
-        self.forward_topic = topics.controller_topic(controller, "forward")
-        node.create_subscription(JointTrajectory, self.trajectory_topic,
-                                 node.guarded(self.trajectory_topic, on_trajectory), topics.COMMAND_QOS)
-        node.create_subscription(Float64MultiArray, self.forward_topic,
-                                 node.guarded(self.forward_topic, on_forward), topics.COMMAND_QOS)
