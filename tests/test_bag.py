@@ -223,5 +223,31 @@ def test_a_second_recording_into_the_folder_adds_a_file_and_keeps_the_first(tmp_
     with Reader(folder) as reader:
         n = sum(1 for c, _, _ in reader.messages() if c.topic == "/sm/transitions")
         assert n == len(first) + len(second) == {c.topic: c.msgcount for c in reader.connections}["/sm/transitions"]
-    with pytest.raises(ValueError, match="2 files"):
-        bag.BagReader(folder)
+    # one reader for the folder: both files, in log-time order (what ros2 bag record --max-bag-size leaves)
+    r = bag.BagReader(folder)
+    got = [m.log_time_ns for m in r.messages(topics=["/sm/transitions"], decode=False)]
+    assert len(got) == len(first) + len(second) and got == sorted(got)
+    assert r.files == [folder / "run_0.mcap", folder / "run_1.mcap"] and r.indexed and not r.damaged
+    assert r.summary()["message_counts"] == bag.bag_summary(folder)["message_counts"]
+    with pytest.raises(bag.BagFormatError, match="2 files: schemas and channels are per file"):
+        r.schemas_and_channels()
+
+
+def test_bag_errors_name_the_file_and_are_of_one_family(tmp_path):
+    with pytest.raises(bag.BagNotFoundError, match=str(tmp_path / "nope")):
+        bag.BagReader(tmp_path / "nope")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(bag.BagNotFoundError, match="holds no .mcap file"):
+        bag.bag_files(tmp_path / "empty")
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "metadata.yaml").write_text("- a list\n")
+    with pytest.raises(bag.BagFormatError, match="no rosbag2_bagfile_information"):
+        bag.read_bag_metadata(tmp_path / "bad")
+    w = bag.BagWriter(tmp_path / "w.mcap")
+    with pytest.raises(bag.BagTopicError, match=r"w.mcap: topic /x was not added"):
+        w.write_raw("/x", b"", 1)
+    w.close()
+    with pytest.raises(bag.BagError, match="is closed"):
+        w.add_metadata("m", {})
+    for cls in (bag.BagNotFoundError, bag.BagFormatError, bag.BagTopicError):
+        assert issubclass(cls, bag.BagError) and issubclass(cls, ValueError)
