@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Regenerate the parts of README.md and docs/architecture.md that are drawn from the code: the
 graph's data flow (from sm_msgs_py.graph), the node and topic tables, and the layers with the
-imports the code actually makes.
+imports the code actually makes; and sm_msgs_py/node_parameters.json, every node's declared
+parameters (the launcher refuses a -p its node does not declare).
 
     python scripts/architecture.py          # rewrite the generated blocks in place
     python scripts/architecture.py --check  # exit 1 when a block is stale (the test suite runs this)
@@ -94,6 +95,34 @@ BLOCKS = {
 }
 
 
+def node_parameters_json() -> str:
+    """Every node's ``param()`` declarations (sm_msgs_py/node_parameters.json, read by the launcher),
+    drawn from the nodes themselves, each built in a fresh interpreter (as --help builds it)."""
+    import json
+    import subprocess
+    code = (
+        "import importlib, inspect, json, sys\n"
+        "from sm_msgs_py.node import SmNode, declared_parameters, _type_name\n"
+        "mod = importlib.import_module(sys.argv[1])\n"
+        "cls = next(c for _, c in inspect.getmembers(mod, inspect.isclass) if issubclass(c, SmNode) and c is not SmNode"
+        " and c.__module__ == mod.__name__)\n"
+        "specs, note = declared_parameters(cls)\n"
+        "print(json.dumps({s.name: {'default': s.default, 'type': _type_name(s.default), 'description': d}"
+        " for s, d in specs}))\n")
+    out = {}
+    procs = {node.key: subprocess.Popen([sys.executable, "-c", code, node.module], cwd=ROOT, stdout=subprocess.PIPE,
+                                        stderr=subprocess.PIPE, text=True) for node in graph.NODES}
+    for key, p in procs.items():           # all at once: each is mostly an interpreter's imports
+        stdout, stderr = p.communicate(timeout=300)
+        if p.returncode != 0:
+            raise SystemExit(f"parameters of {key}: {stderr[-2000:]}")
+        out[key] = json.loads(stdout.strip().splitlines()[-1])
+    return json.dumps(out, indent=1, sort_keys=True) + "\n"
+
+
+FILES = {"sm_msgs_py/node_parameters.json": node_parameters_json}
+
+
 def render(text: str, blocks: dict) -> str:
     for name, fn in blocks.items():
         pattern = re.compile(rf"(<!-- generated: {name} -->\n)(?:.*?\n)?(<!-- end generated: {name} -->)", re.S)
@@ -113,6 +142,13 @@ def main(argv: list[str] | None = None) -> int:
         old = path.read_text()
         new = render(old, blocks)
         if new != old:
+            stale.append(rel)
+            if not args.check:
+                path.write_text(new)
+    for rel, fn in FILES.items():
+        path = ROOT / rel
+        new = fn()
+        if not path.exists() or path.read_text() != new:
             stale.append(rel)
             if not args.check:
                 path.write_text(new)

@@ -530,28 +530,41 @@ def make_executor(node: SmNode):
     return SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(num_threads=threads)
 
 
-def print_help(node_factory: Callable[[], SmNode], prog: str = "") -> int:
-    """``--help``/``-h``: the node's purpose (its module's docstring) and its parameters (name, type,
-    default, range, description) from the same ``param()`` declarations the node makes. The node is
-    built with discovery off and ``param()`` declaring nothing, never spun, and destroyed."""
-    import importlib
-    mod = importlib.import_module(getattr(node_factory, "__module__", "__main__"))
+def declared_parameters(node_factory: Callable[[], SmNode]) -> tuple[list[tuple[ParamSpec, str]], str]:
+    """The node's ``param()`` declarations (spec, description), from building it with discovery
+    off and ``param()`` declaring nothing, never spun, and destroyed; and a note when it could not
+    be built whole. What ``--help`` prints and what the parameter table
+    (:mod:`sm_msgs_py.parameters`) is generated from."""
+    saved = {k: os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS")}
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"   # nothing of it reaches another process
     os.environ.pop("ROS_STATIC_PEERS", None)
     SmNode.help_only = specs = []
     note = ""
-    if not getattr(node_factory, "help_builds", True):
-        note = "(its parameters are listed in README, 'Nodes and parameters': building it opens its output)"
-    else:
-        rclpy.init(args=["help"], signal_handler_options=SignalHandlerOptions.NO)
-        try:
-            node = node_factory()
-            node.destroy_node()
-        except Exception as exc:  # noqa: BLE001 - a node that needs more settings to start
-            note = f"(it needs more settings to start: {exc})"
-        finally:
-            rclpy.try_shutdown()
-    SmNode.help_only = None
+    rclpy.init(args=["help"], signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = node_factory()
+        for extra in node.extra_nodes:
+            extra.destroy_node()
+        node.destroy_node()
+    except Exception as exc:  # noqa: BLE001 - a node that needs more settings to start
+        note = f"(it needs more settings to start: {exc})"
+    finally:
+        rclpy.try_shutdown()
+        SmNode.help_only = None
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return specs, note
+
+
+def print_help(node_factory: Callable[[], SmNode], prog: str = "") -> int:
+    """``--help``/``-h``: the node's purpose (its module's docstring) and its parameters (name, type,
+    default, range, description) from the same ``param()`` declarations the node makes."""
+    import importlib
+    mod = importlib.import_module(getattr(node_factory, "__module__", "__main__"))
+    specs, note = declared_parameters(node_factory)
     name = os.path.basename(prog) if prog else getattr(node_factory, "__name__", "node")
     print(f"usage: {name} [-h] [--ros-args -p NAME:=VALUE ...]\n\n{(mod.__doc__ or '').strip()}\n\nparameters:")
     for spec, description in specs:

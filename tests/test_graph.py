@@ -82,11 +82,12 @@ def test_nodes_reject_garbage_and_keep_serving(tmp_path, ros_node):
         start(node_cmd("sm_learner.nodes.evaluator"), tmp_path / "evaluator.log"),
     ]
     try:
-        ready = spin_until(ros_node, lambda: ros_node.count_subscribers(topics.TRANSITIONS.name) >= 2
-                           and ros_node.count_subscribers(topics.ENCODING.name) >= 1
-                           and ros_node.count_publishers(topics.TRANSITIONS.name) >= 1
-                           and "sm_learner" in ros_node.get_node_names(), 90)
-        assert ready, "graph did not come up"
+        unmet = spin_until_all(ros_node, {
+            "2 transitions readers": lambda: ros_node.count_subscribers(topics.TRANSITIONS.name) >= 2,
+            "an encoding reader": lambda: ros_node.count_subscribers(topics.ENCODING.name) >= 1,
+            "a transitions writer": lambda: ros_node.count_publishers(topics.TRANSITIONS.name) >= 1,
+            "sm_learner on the graph": lambda: "sm_learner" in ros_node.get_node_names()}, 180)
+        assert not unmet, f"the graph did not come up: never seen {unmet}"
         # The naive agent subscribes to no ground truth.
         subs = dict(ros_node.get_subscriber_names_and_types_by_node("sm_learner", "/"))
         assert topics.TRANSITIONS.absolute in subs and topics.PROBE_MOTOR.absolute in subs

@@ -13,7 +13,7 @@ import pytest
 from sm_msgs_py import topics
 from sm_msgs_py.bag import bag_summary
 from proc_util import reap, wait_for
-from test_graph import launch, ros_node  # noqa: F401 - the fixture
+from test_graph import launch, ros_node, spin_until_all  # noqa: F401 - the fixture
 
 pytestmark = pytest.mark.integration
 
@@ -175,12 +175,14 @@ def test_faults_leave_every_node_running_and_the_run_honest(tmp_path, ros_node):
     try:
         assert spin_until(ros_node, lambda: len(metrics) >= 2, 240), (diags, logs())
         extra.append(start(["tests/procs/fault_pub.py", "20"], tmp_path / "faults.log"))
-        ok = spin_until(ros_node, lambda: diags.get("sm_learner", {}).get("conflicts", 0) >= 2
-                        and diags.get("sm_evaluator", {}).get("conflicts", 0) >= 1
-                        and diags.get("sm_evaluator", {}).get("degenerate", 0) >= 1
-                        and diags.get("sm_explorer", {}).get("rejected", 0) >= 2
-                        and diags.get("sm_explorer", {}).get("conflicts", 0) >= 1, 240)
-        assert ok, (diags, logs())
+        count = lambda node, key: diags.get(node, {}).get(key, 0)  # noqa: E731
+        unmet = spin_until_all(ros_node, {
+            "learner conflicts >= 2": lambda: count("sm_learner", "conflicts") >= 2,
+            "evaluator conflicts >= 1": lambda: count("sm_evaluator", "conflicts") >= 1,
+            "evaluator degenerate >= 1": lambda: count("sm_evaluator", "degenerate") >= 1,
+            "explorer rejected >= 2": lambda: count("sm_explorer", "rejected") >= 2,
+            "explorer conflicts >= 1": lambda: count("sm_explorer", "conflicts") >= 1}, 240)
+        assert not unmet, (f"never seen: {unmet}", diags, logs())
         reap(extra)  # it repeats its faults until stopped (a late-matching subscriber still gets them)
         extra.clear()
         # the good state stayed: encodings of the simulator's probe grid are still evaluated

@@ -127,3 +127,30 @@ def test_a_refused_parameter_stops_the_process_with_a_clear_line(tmp_path):
     assert p.returncode == 2, text
     assert "sm_simulator: parameter transitions_per_message=0: must be >= 1" in text, text
     assert "Traceback" not in text
+
+
+def test_the_launcher_refuses_a_misspelt_parameter_naming_the_closest(tmp_path):
+    """-p learner.warmpu=300 used to run with the default warm-up and record warmpu: 300 as a setting."""
+    from sm_learner.experiment.launch.cli import parse_args, resolve
+    with pytest.raises(SystemExit) as err:
+        resolve(parse_args(["-p", "learner.warmpu=300", "-p", "explorer.rate:=50", "--run-dir", str(tmp_path)]))
+    text = str(err.value)
+    assert "learner.warmpu: not a parameter of the learner node (did you mean warmup?)" in text, text
+    assert "explorer.rate" not in text   # declared, and ROS's := spelling accepted
+    params = tmp_path / "p.yaml"
+    params.write_text("sm_explorer:\n  ros__parameters:\n    windw: 5\n"
+                      "/**:\n  ros__parameters:\n    anything_goes: 1\n")
+    with pytest.raises(SystemExit) as err:
+        resolve(parse_args(["--params-file", str(params), "--run-dir", str(tmp_path)]))
+    assert "explorer.windw: not a parameter of the explorer node (did you mean window?)" in str(err.value)
+    assert "anything_goes" not in str(err.value)   # /** goes to every node; each takes what it declares
+    config = resolve(parse_args(["-p", "learner.warmup:=300", "--run-dir", str(tmp_path)]))
+    assert config["parameters"]["learner"]["warmup"] == 300
+
+
+def test_the_parameter_table_holds_every_nodes_declared_defaults():
+    from sm_msgs_py import parameters
+    assert parameters.default("learner", "warmup") == 2000
+    assert parameters.unknown("learner", "use_sim_time") == ""
+    with pytest.raises(KeyError, match="learner.nonesuch"):
+        parameters.default("learner", "nonesuch")

@@ -103,7 +103,9 @@ def test_latest_status_and_encoding_reach_a_late_joiner_and_volatile_subscribers
         while node.count_subscribers(topics.MOTOR_COMMAND_BATCH.name) < 1 or \
                 node.count_subscribers(topics.TRANSITIONS.name) < 1:
             rclpy.spin_once(node, timeout_sec=0.1)
-            assert time.monotonic() < deadline, "graph did not come up"
+            assert time.monotonic() < deadline, ("the graph did not come up: command-batch readers "
+                                                 f"{node.count_subscribers(topics.MOTOR_COMMAND_BATCH.name)}, "
+                                                 f"transitions readers {node.count_subscribers(topics.TRANSITIONS.name)}")
         procs.append(start(["-m", "sm_sim.nodes.explorer", *ros, "-p", "transitions:=600"], tmp_path / "exp.log"))
         while not (early and early[-1].get("done") == 1.0):
             rclpy.spin_once(node, timeout_sec=0.1)

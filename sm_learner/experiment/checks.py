@@ -37,25 +37,27 @@ def _name(topic: topics.Topic, namespace: str) -> str:
 # ---------------------------------------------------------------------- before anything starts
 def refuse_impossible(config: Mapping[str, Any], nodes: list[str]) -> None:
     """SystemExit naming the settings when the run could never finish as asked."""
+    from sm_msgs_py.parameters import default
     params = config["_params"]
-    learner = params.get("learner", {})
+    learner = {**{k: default("learner", k) for k in ("warmup", "buffer_capacity", "batch_size", "resume", "checkpoint")},
+               **params.get("learner", {})}
     problems = []
     transitions = int(config.get("transitions") or 0)
-    warmup = int(learner.get("warmup", 2000))
+    warmup = int(learner["warmup"])
     if "learner" in nodes and "explorer" in nodes and 0 < transitions < warmup:
         problems.append(f"--transitions {transitions} is below the learner's warm-up (learner.warmup={warmup}): "
                         "the learner would wait for transitions that never come")
-    capacity = int(learner.get("buffer_capacity", 1_000_000))
+    capacity = int(learner["buffer_capacity"])
     if "learner" in nodes and warmup > capacity:
         problems.append(f"learner.warmup={warmup} exceeds learner.buffer_capacity={capacity}")
-    batch = int(learner.get("batch_size", 100))
+    batch = int(learner["batch_size"])
     if "learner" in nodes and batch > warmup:
         problems.append(f"learner.batch_size={batch} exceeds learner.warmup={warmup}")
     if "learner" in nodes and learner.get("resume") in (True, "true", "True", 1):
         ckpt = str(learner.get("checkpoint", ""))
         if not ckpt or not Path(ckpt).is_file():
             problems.append(f"learner.resume=true but learner.checkpoint={ckpt!r} does not exist")
-    window = int(params.get("explorer", {}).get("window", 20))
+    window = int(params.get("explorer", {}).get("window", default("explorer", "window")))
     if "explorer" in nodes and window < 1:
         problems.append(f"explorer.window={window}: must be at least 1")
     if problems:

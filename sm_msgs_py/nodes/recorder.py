@@ -88,29 +88,27 @@ def published_pending(node: Node, pending: set[str]) -> list[tuple[str, str, lis
 
 class Recorder(SmNode):
     drain_s = 0.3  # after a stop, take what already arrived before the bag is closed
-    help_builds = False  # --help must not open a bag
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME, diagnostics_period=DIAGNOSTICS_PERIOD_S)
-        ro = dict(read_only=True)  # read once at start: a change later would mean nothing
-        self.declare_parameter("output", default_output(), ParameterDescriptor(
-            description="bag folder to write, as ros2 bag record does (<output>/run_0.mcap and metadata.yaml, "
-                        "written at close); a path ending in .mcap writes that one file; default bags/<timestamp>",
-            **ro))
-        self.declare_parameter("topics", default_topics(), ParameterDescriptor(
-            description="topic names to record (relative names resolve under this node's namespace); contract "
-                        "topics of a fixed type are subscribed at once, the others (e.g. sm/sensation) when they "
-                        "appear on the graph with their type", **ro))
-        self.output = str(self.get_parameter("output").value)
+        self.output = str(self.param(
+            "output", "", "bag folder to write, as ros2 bag record does (<output>/run_0.mcap and "
+            "metadata.yaml, written at close); a path ending in .mcap writes that one file; '' (default): "
+            "bags/<timestamp>")) or default_output()
+        topics_wanted = list(self.param(
+            "topics", default_topics(), "topic names to record (relative names resolve under this node's namespace); "
+            "contract topics of a fixed type are subscribed at once, the others (e.g. sm/sensation) when they "
+            "appear on the graph with their type"))
+        flush_period = float(self.param("flush_period", 1.0, "seconds between two flushes of the chunk in progress "
+                                        "(what a SIGKILL can lose)"))
+        if SmNode.help_only is not None:
+            return            # --help (and the parameter table): the declarations only, no bag opened
         if not self.output.strip():
-            raise ValueError(f"{NODE_NAME}: parameter output={self.output!r}: must name a bag path")
+            raise ValueError(f"{NODE_NAME}: parameter output={self.output!r}: must name a bag path (or be '')")
         # each wanted name as it is on the graph (namespace and remaps applied) -> the name asked for
-        self.wanted = {self.resolve_topic_name(str(t)): str(t) for t in self.get_parameter("topics").value}
+        self.wanted = {self.resolve_topic_name(str(t)): str(t) for t in topics_wanted}
         if not self.wanted:
             raise ValueError(f"{NODE_NAME}: parameter topics=[]: nothing to record")
-        self.declare_parameter("flush_period", 1.0, ParameterDescriptor(
-            description="seconds between two flushes of the chunk in progress (what a SIGKILL can lose)", **ro))
-        flush_period = float(self.get_parameter("flush_period").value)
         if not flush_period > 0:
             raise ValueError(f"{NODE_NAME}: parameter flush_period={flush_period}: must be > 0")
         self.writer = bag.BagWriter(self.output)

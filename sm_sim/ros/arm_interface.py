@@ -14,6 +14,7 @@ real driver show it, so the project's checks meet what a real arm does on its fi
 * ``speed_scaling`` (0..1, settable while running): moves stretch by it, and it is published as
   ``/speed_scaling_state_broadcaster/speed_scaling`` (std_msgs/Float64, a fraction).
 * ``late_start`` s: the controller appears only that long after the arm's node.
+* ``start_inactive``: the controller is loaded inactive (ur_robot_driver's, until the program runs).
 * ``/io_and_status_controller/robot_program_running`` (std_msgs/Bool, latched) tells whether the
   "robot program" runs.
 """
@@ -54,6 +55,8 @@ def declare_stand_in_parameters(node: Any) -> dict:
                                        "commands (0: never), as a protective stop does", low=0)),
         "protective_stop_duration": float(p("protective_stop_duration", 15.0, "seconds the controller stays "
                                             "inactive after a protective stop", low=0.0)),
+        "start_inactive": bool(p("start_inactive", False, "load the controller inactive, as ur_robot_driver loads "
+                                 "its trajectory controller until the robot program runs (it drops commands)")),
         "late_start": float(p("late_start", 0.0, "seconds after the node's start before the controller appears",
                               low=0.0, high=3600.0)),
         "publish_program_running": bool(p("publish_program_running", True,
@@ -82,12 +85,12 @@ class ArmInterface:
         self.forward_topic = topics.controller_topic(controller, "forward")
         self.type = options["controller_type"]
         self.command_topic = self.trajectory_topic if self.type == "trajectory" else self.forward_topic
-        self.active = True
+        self.active = not options["start_inactive"]
         self.commands = self.dropped = 0
         self.scaling = 1.0
         self._reactivate_at = None
         self.controller_node = None
-        self._set_program(True)
+        self._set_program(self.active)
         node.create_timer(0.1, self._tick)
         if options["late_start"] > 0:
             self._late = node.create_timer(options["late_start"], self._start_late)

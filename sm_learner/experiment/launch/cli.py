@@ -9,7 +9,7 @@ from typing import Any
 
 import yaml
 
-from sm_msgs_py import ros_env
+from sm_msgs_py import parameters, ros_env
 from sm_sim.worlds import WORLDS
 
 from .params import NODE_MODULES, ROBOT_NODES, START_ORDER, merge_params_file
@@ -151,11 +151,19 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
         if unknown:
             raise SystemExit(f"{flag}: unknown node(s) {unknown}; known: {', '.join(START_ORDER)}")
     config["namespace"] = normalize_namespace(args.namespace or str(config.get("namespace") or ""))
+    # the config file's per-node values must name declared parameters (a params file's /** entries
+    # go to every node, which takes what it declares; its node-specific ones are checked by it)
+    problems = [parameters.unknown(node, name) for node, values in (config.get("parameters") or {}).items()
+                for name in (values or {})]
     for path in args.params_file:
-        merge_params_file(config["parameters"], path, config["namespace"])
+        problems += merge_params_file(config["parameters"], path, config["namespace"])
     for item in args.param:
         node, name, value = parse_param(item)
+        problems.append(parameters.unknown(node, name))
         config["parameters"].setdefault(node, {})[name] = value
+    problems = [p for p in problems if p]
+    if problems:
+        raise SystemExit("sm-launch: refused before starting anything:\n  " + "\n  ".join(problems))
     config["remaps"] = parse_remaps(args.remap)
     for key in ("seed", "transitions", "steps"):
         if not isinstance(config[key], int) or config[key] < 0:
@@ -164,9 +172,11 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def parse_param(item: str) -> tuple[str, str, Any]:
-    """``NODE.NAME=VALUE`` with VALUE read as YAML (``100`` int, ``1e-3`` float, ``''`` or nothing:
-    the empty string, ``[a, b]`` a list): what the node's typed declaration then checks."""
+    """``NODE.NAME=VALUE`` (or ROS's ``NODE.NAME:=VALUE``) with VALUE read as YAML (``100`` int,
+    ``1e-3`` float, ``''`` or nothing: the empty string, ``[a, b]`` a list): what the node's typed
+    declaration then checks."""
     target, eq, text = item.partition("=")
+    target = target[:-1] if target.endswith(":") else target   # NAME:=VALUE, as ros2 run takes it
     node, dot, name = target.partition(".")
     if not (eq and dot and node in NODE_MODULES and name):
         raise SystemExit(f"-p {item!r}: expected NODE.NAME=VALUE with NODE in {', '.join(START_ORDER)}")

@@ -37,8 +37,11 @@ def _key_matches(key: str, fqn: str) -> bool:
     return match([t for t in key.split("/") if t], [t for t in fqn.split("/") if t])
 
 
-def merge_params_file(parameters: dict[str, dict[str, Any]], path: str, namespace: str = "/") -> None:
-    """Merge a ROS 2 params YAML into the per-node parameters (later files win)."""
+def merge_params_file(parameters: dict[str, dict[str, Any]], path: str, namespace: str = "/") -> list[str]:
+    """Merge a ROS 2 params YAML into the per-node parameters (later files win); returns why its
+    node-specific entries name parameters their node does not declare (``/**``-like entries go to
+    every node, and each takes what it declares)."""
+    from sm_msgs_py import parameters as declared
     try:
         with open(path) as fh:
             data = yaml.safe_load(fh) or {}
@@ -47,6 +50,7 @@ def merge_params_file(parameters: dict[str, dict[str, Any]], path: str, namespac
     if not isinstance(data, dict):
         raise SystemExit(f"--params-file {path}: expected a mapping of node names, got {type(data).__name__}")
     matched = False
+    problems: list[str] = []
     for key, body in data.items():
         values = (body or {}).get("ros__parameters") if isinstance(body, dict) else None
         if not isinstance(values, dict):
@@ -55,9 +59,13 @@ def merge_params_file(parameters: dict[str, dict[str, Any]], path: str, namespac
             if any(_key_matches(str(key), ns + name) for ns in ("/", f"{namespace.rstrip('/')}/")):
                 parameters.setdefault(short, {}).update(values)
                 matched = True
+                if "*" not in str(key):
+                    problems += [f"--params-file {path}: {why}" for why in
+                                 (declared.unknown(short, v) for v in values) if why]
     if not matched:
         raise SystemExit(f"--params-file {path}: no entry names a node of the graph "
                          f"({', '.join(NODE_NAMES.values())})")
+    return problems
 
 
 def node_parameters(config: dict[str, Any], run_dir: Path) -> dict[str, dict[str, Any]]:
