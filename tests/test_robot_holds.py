@@ -6,7 +6,6 @@ from __future__ import annotations
 import array
 import time
 
-import numpy as np
 import pytest
 
 pytest.importorskip("mujoco")

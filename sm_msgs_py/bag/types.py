@@ -123,7 +123,7 @@ def deserialize(raw: bytes, type_name: str) -> Any:
     """A CDR payload (as stored in a bag) back to its message; ContractError if it does not parse."""
     from rclpy.serialization import deserialize_message
 
-    from .errors import ContractError
+    from ..errors import ContractError
     try:
         return deserialize_message(bytes(raw), message_class(type_name))
     except Exception as exc:  # noqa: BLE001 - any failure of the C deserializer
