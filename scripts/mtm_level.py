@@ -40,7 +40,8 @@ sys.path.insert(0, str(ROOT))
 from sm_learner.data import TransitionData  # noqa: E402
 from sm_learner.metrics import dissimilarities  # noqa: E402
 from sm_learner.normalization import Normalizer  # noqa: E402
-from sm_learner.trainer import TrainConfig, Trainer  # noqa: E402
+from sm_learner.run import Schedule  # noqa: E402
+from sm_learner.trainer import Trainer  # noqa: E402
 from sm_sim import Exploration, make_world  # noqa: E402
 
 CODINGS = ("m3_linear", "m3_squared", "m3_constant")   # today's {0..4}; like m1/m2; no m3
@@ -111,8 +112,7 @@ def _stack(qs: list[dict]) -> dict:
 def make_trainer(data: list[TransitionData], seeds: list[int], steps: int, activation: str,
                  eval_every: int) -> Trainer:
     """A Trainer as sm-reproduce's run_case builds it (LR decayed over the whole run)."""
-    cfg = TrainConfig(max_steps=steps, lr_decay_steps=max(1, steps), dim_h=3, activation=activation,
-                      seed=seeds[0], eval_every=eval_every, status_every=10 ** 9)
+    cfg = Schedule(steps, eval_every).config(dim_h=3, activation=activation, seed=seeds[0])
     tr = Trainer(cfg, data[0].motor_dim, data[0].sensation_dim, members=len(seeds), seeds=seeds)
     tr.fit_normalization(data)
     return tr

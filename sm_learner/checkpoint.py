@@ -5,6 +5,7 @@ folder, fsynced, then ``os.replace``d over the target, so an interrupted save
 never damages the previous checkpoint."""
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from pathlib import Path
@@ -53,13 +54,31 @@ def load_state(path) -> dict:
     return state
 
 
-def save_checkpoint(trainer, path) -> None:
-    save_state(trainer.state_dict(), path)
+def save_checkpoint(trainer, path, run: dict | None = None) -> None:
+    """The Trainer's state; ``run``: the training run's own record (its identity, its seconds),
+    kept as a JSON string so the file stays readable with ``weights_only=True``."""
+    state = trainer.state_dict()
+    if run is not None:
+        state["run"] = json.dumps(run, sort_keys=True)
+    save_state(state, path)
 
 
 def load_checkpoint(path, device=None):
-    from .trainer import Trainer
+    return load_checkpoint_with_run(path, device)[0]
+
+
+def load_checkpoint_with_run(path, device=None):
+    """(Trainer, the run's record: {} when the checkpoint holds none)."""
     state = load_state(path)
+    try:
+        run = json.loads(state.get("run") or "{}")
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint {path} has an unreadable run record: {exc}") from None
+    return _trainer_from(state, path, device), run
+
+
+def _trainer_from(state: dict, path, device):
+    from .trainer import Trainer
     try:
         return Trainer.from_state_dict(state, device=device)
     except CheckpointError:

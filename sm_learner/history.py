@@ -56,6 +56,40 @@ class History:
         self.close()
 
 
+class ProbeHistory:
+    """A training run's evaluation (:class:`sm_learner.run.Evaluation`): every member's loss,
+    learning rate and, with a probe grid, Q_p and Q_h, appended to CSV histories.
+
+    ``files``: {path: [(member index in the Trainer, the label its rows carry)]}: one history for
+    every member (sm-replay) or one per group of members (a reproduce part's regimes)."""
+
+    def __init__(self, files: dict, motor_grid=None, positions=None):
+        self.files = {Path(p): [(int(i), int(label)) for i, label in members] for p, members in files.items()}
+        self.motor_grid, self.positions = motor_grid, positions
+        self.last: list[dict] | None = None     # the last evaluation's Q_p/Q_h per member (None: no grid)
+        self._open: dict[Path, History] = {}
+
+    def open(self, resumed_from: int | None) -> None:
+        for path in self.files:
+            if resumed_from is not None:
+                truncate_history(path, resumed_from)     # the resumed step is logged again
+            self._open[path] = History(path, append=resumed_from is not None)
+
+    def __call__(self, trainer, step: int, losses) -> None:
+        grid = self.motor_grid
+        qs = trainer.evaluate(grid, self.positions) if grid is not None else [{}] * trainer.members
+        lrs = trainer.lr()
+        for path, members in self.files.items():
+            for i, label in members:
+                self._open[path].log(step, label, losses[i], qs[i].get("Q_p"), qs[i].get("Q_h"), lrs[i])
+        self.last = qs if grid is not None else None
+
+    def close(self) -> None:
+        for h in self._open.values():
+            h.close()
+        self._open.clear()
+
+
 def read_history(path) -> dict:
     """Columns as numpy arrays (float64; step/member as int64)."""
     with open(path, newline="") as f:

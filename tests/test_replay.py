@@ -140,17 +140,17 @@ def test_resume_equals_uninterrupted(bag, tmp_path, monkeypatch):
     full = replay(bag, tmp_path / "full", STEPS, seed=1, eval_every=EVAL, **FAST)
     # A crash after the checkpoint of step 100, at the evaluation of step 150 (before its checkpoint).
     import sm_learner.experiment.replay as rp
-    real = rp.History.log_trainer
+    real = rp._Progress.__call__
 
     def crash(self, trainer, step, *a, **k):
         if step == 150:
             raise RuntimeError("power cut")
         return real(self, trainer, step, *a, **k)
 
-    monkeypatch.setattr(rp.History, "log_trainer", crash)
+    monkeypatch.setattr(rp._Progress, "__call__", crash)
     with pytest.raises(RuntimeError, match="power cut"):
         replay(bag, tmp_path / "cut", STEPS, seed=1, eval_every=EVAL, **FAST)
-    monkeypatch.setattr(rp.History, "log_trainer", real)
+    monkeypatch.setattr(rp._Progress, "__call__", real)
     res = replay(bag, tmp_path / "cut", STEPS, seed=1, eval_every=EVAL, resume=True, **FAST)
     assert res["resumed_from_step"] == 100 and res["final_step"] == STEPS
     assert res["loss"] == pytest.approx(full["loss"], rel=1e-6, abs=1e-9)
@@ -167,7 +167,7 @@ def test_ctrl_c_stops_between_steps_and_resumes_to_the_uninterrupted_run(bag, tm
     from sm_msgs_py import signals
     import sm_learner.experiment.replay as rp
     full = replay(bag, tmp_path / "full", STEPS, seed=1, eval_every=20, **FAST)
-    real = rp.History.log_trainer
+    real = rp._Progress.__call__
     stop = signals.install()
 
     def ctrl_c(self, trainer, step, *a, **k):
@@ -175,13 +175,13 @@ def test_ctrl_c_stops_between_steps_and_resumes_to_the_uninterrupted_run(bag, tm
             stop.request()
         return real(self, trainer, step, *a, **k)
 
-    monkeypatch.setattr(rp.History, "log_trainer", ctrl_c)
+    monkeypatch.setattr(rp._Progress, "__call__", ctrl_c)
     try:
         cut = replay(bag, tmp_path / "cut", STEPS, seed=1, eval_every=20, **FAST)
     finally:
         stop.restore()
     assert cut["interrupted"] and cut["final_step"] == 120 and cut["checkpoint_step"] == 120, cut
-    monkeypatch.setattr(rp.History, "log_trainer", real)
+    monkeypatch.setattr(rp._Progress, "__call__", real)
     res = replay(bag, tmp_path / "cut", STEPS, seed=1, eval_every=20, resume=True, **FAST)
     assert res["resumed_from_step"] == 120 and res["final_step"] == STEPS and not res["interrupted"]
     assert res["loss"] == pytest.approx(full["loss"], rel=1e-6, abs=1e-9)

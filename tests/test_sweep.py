@@ -87,15 +87,16 @@ def test_interrupted_case_resumes_to_the_uninterrupted_result(quick_run, tmp_pat
     """Ctrl-C as it arrives: a stop request (sm_msgs_py.signals) right after the checkpoint of step
     100; the Trainer ends between two steps and the case stops there, its checkpoint kept."""
     out, results = quick_run
-    real_save = rp.Trainer.save
+    import sm_learner.run as train_run
+    real_save = train_run.save_checkpoint
     stop = signals.install()
 
-    def save_then_stop(self, path):
-        real_save(self, path)
-        if self.step_count == 100:
+    def save_then_stop(trainer, path, **kw):
+        real_save(trainer, path, **kw)
+        if trainer.step_count == 100:
             stop.request()
 
-    monkeypatch.setattr(rp.Trainer, "save", save_then_stop)
+    monkeypatch.setattr(train_run, "save_checkpoint", save_then_stop)
     try:
         with pytest.raises(signals.Interrupted):
             rp.run(["discrete"], tmp_path, mode="quick", progress=False, figures=False)
@@ -104,7 +105,7 @@ def test_interrupted_case_resumes_to_the_uninterrupted_result(quick_run, tmp_pat
     assert (tmp_path / "discrete" / rp.CHECKPOINT.format("MTM")).exists()
     assert not (tmp_path / "discrete" / rp.RESULT.format("MTM")).exists()
     assert "Missing (not run or not finished): discrete" in (tmp_path / "results.md").read_text()
-    monkeypatch.setattr(rp.Trainer, "save", real_save)
+    monkeypatch.setattr(train_run, "save_checkpoint", real_save)
     resumed = rp.run(["discrete"], tmp_path, mode="quick", progress=False, figures=False)["discrete"]
     for r, v in results["discrete"]["regimes"].items():
         assert resumed["regimes"][r]["Q_p_trials"] == v["Q_p_trials"]

@@ -47,8 +47,9 @@ from sm_msgs_py.errors import ContractError
 
 from ..data import TransitionData
 from ..errors import CheckpointError, LearnerDataError, TrainingDivergedError
-from ..history import History, truncate_history
-from ..trainer import TrainConfig, Trainer
+from ..history import ProbeHistory
+from ..run import Schedule, TrainRun
+from ..trainer import Trainer
 from .outputs import write_json
 
 __all__ = ["BagContents", "ReplayError", "ReplayWarning", "load_bags", "main", "replay"]
@@ -63,8 +64,6 @@ SUMMARY = "replay_summary.json"
 CURVES = "curves.png"
 PROJECTION = "projection.png"
 MAX_LISTED_SKIPS = 200          # skipped messages listed one by one in the summary (all are counted)
-# Config fields a resumed run must share with its checkpoint (else it would be another run).
-RESUME_KEYS = ("batch_size", "dim_h", "activation", "seed", "lr_start", "lr_end", "stop_loss")
 
 
 class ReplayError(ValueError):
@@ -273,14 +272,6 @@ def _write_json(path: Path, obj: dict) -> None:
     write_json(path, _clean(obj), indent=2, sort_keys=True, allow_nan=False)
 
 
-def _truncate_history(path: Path, from_step: int) -> None:
-    """Drop rows from ``from_step`` on (the steps a resumed run logs again)."""
-    try:
-        truncate_history(path, from_step)
-    except ValueError as exc:
-        raise ReplayError(str(exc)) from None
-
-
 def _stats(values: Sequence[float]) -> tuple[float, float]:
     v = np.asarray(values, dtype=np.float64)
     v = v[np.isfinite(v)]
@@ -312,155 +303,150 @@ def load_robot_bags(bag_paths, robot_config) -> BagContents:
                        "robot config", r.skipped, bags)
 
 
-def replay(bag_paths, out_dir, steps: int, seed: int = 0, dim_h: int = 3, activation: str = "selu",
-           batch_size: int = 100, eval_every: int = 250, lr_decay_steps: int = 0, members: int = 1,
-           device=None, resume: bool = False, progress: bool = True, plots: bool = True,
-           threads: Optional[int] = None, robot=None) -> dict:
+@dataclass(frozen=True)
+class ReplayOptions:
+    """One offline replay, as sm-replay's flags give it (``replay()`` takes the same as keywords)."""
+    steps: int
+    seed: int = 0
+    dim_h: int = 3
+    activation: str = "selu"
+    batch_size: int = 100
+    eval_every: int = 250
+    lr_decay_steps: int = 0      # 0: the whole run
+    members: int = 1
+    device: Any = None
+    resume: bool = False
+    progress: bool = True
+    plots: bool = True
+    threads: Optional[int] = None
+    robot: Any = None            # a robot config: pair the bags' raw robot topics
+
+    def __post_init__(self) -> None:
+        for name, low in (("steps", 1), ("members", 1), ("eval_every", 1), ("batch_size", 1), ("dim_h", 1),
+                          ("lr_decay_steps", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ValueError(f"{name}={value!r}: expected an integer >= {low}")
+
+    @property
+    def schedule(self) -> Schedule:
+        return Schedule(int(self.steps), int(self.eval_every), int(self.lr_decay_steps))
+
+    @property
+    def network(self) -> dict:
+        return {"batch_size": int(self.batch_size), "dim_h": int(self.dim_h), "activation": str(self.activation),
+                "seed": int(self.seed)}
+
+
+def replay(bag_paths, out_dir, steps: int, **options: Any) -> dict:
     """Train offline on the bags' transitions; returns the summary also written to
-    ``out_dir/replay_summary.json``. See the module docstring and docs/replay.md. With ``robot``
-    (a robot config file), the transitions are paired from the bags' raw robot topics."""
-    for name, value, low in (("steps", steps, 1), ("members", members, 1), ("eval_every", eval_every, 1),
-                             ("batch_size", batch_size, 1), ("dim_h", dim_h, 1), ("lr_decay_steps", lr_decay_steps, 0)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise ValueError(f"{name}={value!r}: expected an integer >= {low}")
-    steps, members, eval_every = int(steps), int(members), int(eval_every)
-    if threads:
+    ``out_dir/replay_summary.json``. ``options``: the fields of :class:`ReplayOptions`. See the
+    module docstring and docs/replay.md. With ``robot`` (a robot config file), the transitions are
+    paired from the bags' raw robot topics."""
+    opts = ReplayOptions(steps, **options)
+    if opts.threads:
         import torch
-        torch.set_num_threads(int(threads))
+        torch.set_num_threads(int(opts.threads))
     t_start = time.time()
-    if isinstance(bag_paths, (str, os.PathLike)):
-        bag_paths = [bag_paths]
-    contents = load_robot_bags(bag_paths, robot) if robot else load_bags(bag_paths)
-    data = contents.data
+    bag_paths = [bag_paths] if isinstance(bag_paths, (str, os.PathLike)) else list(bag_paths)
+    contents = load_robot_bags(bag_paths, opts.robot) if opts.robot else load_bags(bag_paths)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    ckpt, metrics_path, summary_path = out / CHECKPOINT, out / METRICS, out / SUMMARY
-    fingerprint = _fingerprint(data)
-
-    config = TrainConfig(batch_size=int(batch_size), lr_decay_steps=int(lr_decay_steps) or max(1, steps),
-                         max_steps=steps, dim_h=int(dim_h), activation=str(activation), seed=int(seed),
-                         eval_every=eval_every)
-    resumed_from = None
-    if resume and ckpt.exists():
-        trainer = Trainer.load(ckpt, device=device)
-        _check_resume(trainer, config, members, data, bool(lr_decay_steps), ckpt)
-        trainer.config.max_steps = steps
-        trainer.config.eval_every = eval_every
-        resumed_from = trainer.step_count
-        if summary_path.exists():
-            try:
-                previous = json.loads(summary_path.read_text()).get("data_sha256")
-            except (OSError, ValueError):
-                previous = None
-            if previous and previous != fingerprint:
-                _warn(f"{ckpt} was trained on other transitions than these bags hold: "
-                      "the resumed run is not a continuation of the same experiment")
-        _truncate_history(metrics_path, resumed_from)
-        log.info("resumed from %s at step %d", ckpt, resumed_from)
-    else:
-        if resume:
-            _warn(f"--resume: {ckpt} does not exist, starting from step 0")
-        trainer = Trainer(config, data.motor_dim, data.sensation_dim, members=members, device=device)
-        # Offline: the normalisation sees every transition (the online node: its warm-up sample).
-        trainer.fit_normalization([data] * members)
-    sources = [data] * members
-
-    def say(text: str) -> None:
-        if not progress:
-            return
-        try:
-            from tqdm import tqdm
-            tqdm.write(f"[sm-replay] {text}", file=sys.stderr)
-        except ImportError:  # pragma: no cover
-            print(f"[sm-replay] {text}", file=sys.stderr, flush=True)
-
-    state = {"qs": None, "eval_step": None, "ckpt_step": resumed_from}
-    grid, pos = (contents.probe_motor, contents.probe_position) if contents.can_evaluate else (None, None)
-    history = History(metrics_path, append=resumed_from is not None)
-
-    def evaluate(tr: Trainer, step: int, losses) -> None:
-        qs = history.log_trainer(tr, step, np.asarray(losses, dtype=np.float64).reshape(-1), grid, pos)
-        state["qs"], state["eval_step"] = (qs if grid is not None else None), step
-        text = f"step {step}/{steps} loss {np.nanmean(losses) if np.isfinite(losses).any() else float('nan'):.4g}"
-        if grid is not None:
-            text += f" Q_p {np.mean([q['Q_p'] for q in qs]):.4f} Q_h {np.mean([q['Q_h'] for q in qs]):.4f}"
-        say(text)
-
-    def callback(tr: Trainer, step: int, losses) -> None:
-        evaluate(tr, step, losses)
-        tr.save(ckpt)               # atomic: an interruption never damages the previous checkpoint
-        state["ckpt_step"] = step
-
-    say(f"{len(data)} transitions from {len(contents.bags)} bag(s) ({contents.skipped_count} message(s) skipped"
-        f"{', damaged: ' + ', '.join(d['path'] for d in contents.damage) if contents.damage else ''}); "
-        f"{'resuming at step ' + str(resumed_from) if resumed_from is not None else 'training'} to step {steps}, "
-        f"{members} member(s), seed {seed}, on {trainer.device}")
-    interrupted = False
-    error = ""
+    fingerprint = _fingerprint(contents.data)
+    run = _open_run(contents, out, opts, fingerprint)
+    say = _say if opts.progress else (lambda text: None)
+    say(f"{len(contents.data)} transitions from {len(contents.bags)} bag(s) ({contents.skipped_count} message(s) "
+        f"skipped{', damaged: ' + ', '.join(d['path'] for d in contents.damage) if contents.damage else ''}); "
+        f"{'resuming at step ' + str(run.resumed_from) if run.resumed_from is not None else 'training'} to step "
+        f"{opts.steps}, {opts.members} member(s), seed {opts.seed}, on {run.trainer.device}")
+    interrupted, error = False, ""
     try:
-        # Step 0: the untrained network (loss not measured yet); on resume the checkpoint's step again.
-        evaluate(trainer, trainer.step_count, trainer.last_loss)
-        remaining = max(0, steps - trainer.step_count)
-        if remaining:
-            trainer.train(sources, n_steps=remaining, callback=callback, progress=progress,
-                          eval_every=eval_every, should_stop=signals.requested)
+        run.begin()
+        run.run([contents.data] * opts.members, should_stop=signals.requested)
         if signals.requested():  # the loop ended between two steps: keep the last periodic checkpoint
             raise signals.Interrupted("stopped")
-        if state["eval_step"] != trainer.step_count:
-            evaluate(trainer, trainer.step_count, trainer.last_loss)
-        if state["ckpt_step"] != trainer.step_count:
-            trainer.save(ckpt)
-            state["ckpt_step"] = trainer.step_count
     except signals.Interrupted:
-        # Keep the last periodic checkpoint, which --resume continues (as an uninterrupted run).
-        interrupted = True
-        error = "interrupted"
+        interrupted, error = True, "interrupted"   # --resume continues it (as an uninterrupted run)
     except TrainingDivergedError as exc:
         error = f"TrainingDivergedError: {exc}"
         raise
     finally:
-        history.close()
-        summary = _clean(_summary(contents, trainer, state, steps, members, seed, resumed_from, interrupted, error,
-                           fingerprint, out, time.time() - t_start))
-        _write_json(summary_path, summary)
-    if plots and not interrupted:
-        from ..plots import plot_curves, plot_projection
-        plot_curves(metrics_path, out / CURVES, title=f"replay of {len(data)} transitions, {members} member(s)")
-        summary["files"]["curves"] = str(out / CURVES)
-        if grid is not None:
-            h = trainer.encode(grid)
-            h = h if members == 1 else h[0]
-            plot_projection(h, pos, out / PROJECTION,
-                            title=f"step {trainer.step_count}" + (" (member 0)" if members > 1 else ""))
-            summary["files"]["projection"] = str(out / PROJECTION)
-        _write_json(summary_path, summary)
+        run.close()
+        summary = _clean(_summary(contents, run, opts, interrupted, error, fingerprint, out, time.time() - t_start))
+        _write_json(out / SUMMARY, summary)
+    if opts.plots and not interrupted:
+        _plot(run, contents, out, summary)
+        _write_json(out / SUMMARY, summary)
     return summary
 
 
-def _check_resume(trainer: Trainer, config: TrainConfig, members: int, data: TransitionData,
-                  explicit_decay: bool, ckpt: Path) -> None:
-    have = trainer.config.to_dict()
-    want = config.to_dict()
-    diff = [f"{k}: checkpoint {have[k]!r}, requested {want[k]!r}" for k in RESUME_KEYS if have[k] != want[k]]
-    if trainer.members != members:
-        diff.append(f"members: checkpoint {trainer.members}, requested {members}")
-    if (trainer.motor_dim, trainer.sensation_dim) != (data.motor_dim, data.sensation_dim):
-        diff.append(f"motor/sensation size: checkpoint {trainer.motor_dim}/{trainer.sensation_dim}, "
-                    f"bags {data.motor_dim}/{data.sensation_dim}")
-    if explicit_decay and have["lr_decay_steps"] != want["lr_decay_steps"]:
-        diff.append(f"lr_decay_steps: checkpoint {have['lr_decay_steps']}, requested {want['lr_decay_steps']}")
-    if diff:
-        raise CheckpointError(f"{ckpt} belongs to another run ({'; '.join(diff)}); "
-                              "use another --out or drop --resume")
-    if have["lr_decay_steps"] != want["lr_decay_steps"]:
-        _warn(f"--steps changed since {ckpt} was written: keeping its lr_decay_steps={have['lr_decay_steps']} "
-              "(the schedule of the run being continued)")
+def _say(text: str) -> None:
+    try:
+        from tqdm import tqdm
+        tqdm.write(f"[sm-replay] {text}", file=sys.stderr)
+    except ImportError:  # pragma: no cover
+        print(f"[sm-replay] {text}", file=sys.stderr, flush=True)
 
 
-def _summary(contents: BagContents, trainer: Trainer, state: dict, steps: int, members: int, seed: int,
-             resumed_from, interrupted: bool, error: str, fingerprint: str, out: Path, wall_s: float) -> dict:
+class _Progress(ProbeHistory):
+    """The replay's history, and one progress line per evaluation."""
+
+    def __init__(self, path: Path, contents: BagContents, opts: ReplayOptions):
+        grid, pos = (contents.probe_motor, contents.probe_position) if contents.can_evaluate else (None, None)
+        super().__init__({path: [(k, k) for k in range(opts.members)]}, grid, pos)
+        self.opts = opts
+
+    def __call__(self, trainer: Trainer, step: int, losses) -> None:
+        super().__call__(trainer, step, losses)
+        if not self.opts.progress:
+            return
+        text = f"step {step}/{self.opts.steps} loss {np.nanmean(losses) if np.isfinite(losses).any() else float('nan'):.4g}"
+        if self.last is not None:
+            text += f" Q_p {np.mean([q['Q_p'] for q in self.last]):.4f} Q_h {np.mean([q['Q_h'] for q in self.last]):.4f}"
+        _say(text)
+
+
+def _open_run(contents: BagContents, out: Path, opts: ReplayOptions, fingerprint: str) -> TrainRun:
+    """The replay's TrainRun: a fresh one normalised on every transition (offline every one is
+    known; the online node: its warm-up sample), or --resume's continuation of ``checkpoint.pt``."""
+    data, ckpt = contents.data, out / CHECKPOINT
+    try:
+        run = TrainRun.open(opts.schedule, opts.network, data.motor_dim, data.sensation_dim, [data] * opts.members,
+                            members=opts.members, device=opts.device, checkpoint=ckpt,
+                            resume="if_present" if opts.resume else "never", evaluation=_Progress(out / METRICS, contents, opts),
+                            say=log.info, warn=_warn)
+    except CheckpointError as exc:
+        raise CheckpointError(str(exc).replace("use another output", "use another --out").replace(
+            "do not resume", "drop --resume")) from None
+    if run.resumed_from is not None and (out / SUMMARY).exists():
+        try:
+            previous = json.loads((out / SUMMARY).read_text()).get("data_sha256")
+        except (OSError, ValueError):
+            previous = None
+        if previous and previous != fingerprint:
+            _warn(f"{ckpt} was trained on other transitions than these bags hold: "
+                  "the resumed run is not a continuation of the same experiment")
+    return run
+
+
+def _plot(run: TrainRun, contents: BagContents, out: Path, summary: dict) -> None:
+    from ..plots import plot_curves, plot_projection
+    members = run.trainer.members
+    plot_curves(out / METRICS, out / CURVES, title=f"replay of {len(contents.data)} transitions, {members} member(s)")
+    summary["files"]["curves"] = str(out / CURVES)
+    if contents.can_evaluate:
+        h = run.trainer.encode(contents.probe_motor)
+        h = h if members == 1 else h[0]
+        plot_projection(h, contents.probe_position, out / PROJECTION,
+                        title=f"step {run.step}" + (" (member 0)" if members > 1 else ""))
+        summary["files"]["projection"] = str(out / PROJECTION)
+
+
+def _summary(contents: BagContents, run: TrainRun, opts: ReplayOptions, interrupted: bool, error: str,
+             fingerprint: str, out: Path, wall_s: float) -> dict:
+    trainer, steps, members, seed, resumed_from = run.trainer, opts.steps, opts.members, opts.seed, run.resumed_from
+    qs = run.evaluation.last if run.last_eval_step is not None else None
     losses = np.asarray(trainer.last_loss, dtype=np.float64).reshape(-1)
-    qs = state["qs"]
     q = {}
     for key in ("Q_p", "Q_h"):
         vals = [d[key] for d in qs] if qs else []
@@ -471,8 +457,8 @@ def _summary(contents: BagContents, trainer: Trainer, state: dict, steps: int, m
     return {
         "final_step": int(trainer.step_count),
         "steps": steps,
-        "eval_step": state["eval_step"],
-        "checkpoint_step": state["ckpt_step"],
+        "eval_step": run.last_eval_step,
+        "checkpoint_step": run.last_checkpoint_step,
         "resumed_from_step": resumed_from,
         "interrupted": interrupted,
         "error": error,

@@ -27,8 +27,8 @@ from sm_msgs_py.errors import ContractError
 from sm_msgs_py.node import Latched, ParameterError, SmNode, run
 
 from sm_learner.data import ReplayBuffer
-from sm_learner.device import apply_thread_policy
-from sm_learner.trainer import TrainConfig, Trainer
+from sm_learner.run import Schedule, TrainRun
+from sm_learner.trainer import Trainer
 
 SUBSCRIBED_TOPICS = (topics.TRANSITIONS.name, topics.PROBE_MOTOR.name, topics.WORLD_DESCRIPTION.name)
 
@@ -40,12 +40,10 @@ class LearnerNode(SmNode):
         self.steps = int(p("steps", 10000, "training steps in all (the paper: 2e6)", low=1))
         decay = int(p("lr_decay_steps", 0, "steps of the linear learning-rate decay (0: the whole run; the paper: "
                       "1e6 of 2e6)", low=0))
-        self.config = TrainConfig(
+        self.network = dict(
             batch_size=int(p("batch_size", 100, "transitions per mini-batch", low=1, high=1_000_000)),
             lr_start=float(p("lr_start", 1e-3, "initial learning rate", low=0.0, high=10.0)),
             lr_end=float(p("lr_end", 1e-5, "final learning rate", low=0.0, high=10.0)),
-            lr_decay_steps=decay or max(1, self.steps),
-            max_steps=self.steps,
             stop_loss=float(p("stop_loss", 1e-8, "stop when a mini-batch loss falls below this", low=0.0)),
             dim_h=int(p("dim_h", 3, "size of the motor encoding h", low=1, high=4096)),
             activation=str(p("activation", "selu", "selu | relu", choices=("selu", "relu"))),
@@ -55,11 +53,11 @@ class LearnerNode(SmNode):
         self.warmup = int(p("warmup", 2000, "transitions received before the normalisation is fixed and training "
                             "starts", low=1))
         self.eval_every = int(p("eval_every", 250, "steps between two published encodings", low=1))
+        self.schedule = Schedule(self.steps, self.eval_every, decay)
         self.checkpoint = str(p("checkpoint", "", "checkpoint file ('' = none)"))
         self.resume = bool(p("resume", False, "resume from the checkpoint file (an error when it does not exist)"))
         self.device = str(p("device", "", "torch device ('' = CUDA when present, else CPU)")) or None
         self.exit_when_done = bool(p("exit_when_done", False, "exit after the last step"))
-        self.explicit_decay = decay > 0
         threads = int(p("torch_threads", 1, "torch CPU threads (1 avoids contention with the other nodes; "
                         "0 = torch's default)", low=0, high=1024))
         if self.warmup > self.capacity:
@@ -82,7 +80,7 @@ class LearnerNode(SmNode):
         self.probe_input = Latched(self, topics.PROBE_MOTOR.name, np.array_equal)
         self._probe_candidates: list[np.ndarray] = []  # probe grids that came before the world description
         self.buffer: ReplayBuffer | None = None
-        self.trainer: Trainer | None = None
+        self.run: TrainRun | None = None
         self.received = 0
         self.source_published = 0  # transitions the source (simulator, bridge) reports published
         self.last_loss = float("nan")
@@ -184,70 +182,83 @@ class LearnerNode(SmNode):
         while self.queue:
             b = self.queue.popleft()
             if self.buffer is None:
-                self.buffer = ReplayBuffer(self.capacity, b.m_t.shape[1], b.s_t.shape[1], seed=self.config.seed)
+                self.buffer = ReplayBuffer(self.capacity, b.m_t.shape[1], b.s_t.shape[1], seed=self.network["seed"])
             self.buffer.add(b.m_t, b.s_t, b.m_t1, b.s_t1)
 
-    def _make_trainer(self) -> Trainer:
-        if self.resume and self.checkpoint and os.path.exists(self.checkpoint):
-            trainer = Trainer.load(self.checkpoint, device=self.device)
-            apply_thread_policy(self.torch_threads)  # the node's torch_threads, not the Trainer's default
-            # this run's length wins; the schedule is the checkpoint's unless given explicitly
-            trainer.config.max_steps = self.steps
-            if self.explicit_decay:
-                trainer.config.lr_decay_steps = self.config.lr_decay_steps
-            self.get_logger().info(f"resumed from {self.checkpoint} at step {trainer.step_count} "
-                                   f"(continuing to {self.steps}, lr decay over {trainer.config.lr_decay_steps})")
-            return trainer
-        trainer = Trainer(self.config, self.buffer.motor_dim, self.buffer.sensation_dim, device=self.device,
-                          threads=self.torch_threads)
-        trainer.fit_normalization(self.buffer)
-        self.get_logger().info(f"normalisation fixed from {len(self.buffer)} warm-up transitions; "
-                               f"training {self.steps} steps on {trainer.device}")
-        return trainer
+    @property
+    def trainer(self) -> Trainer | None:
+        return self.run.trainer if self.run is not None else None
+
+    def _open_run(self) -> TrainRun:
+        """The one training run (sm_learner.run): fresh, normalised on the warm-up sample, or the
+        checkpoint's continued (resume=true: it must exist and belong to this configuration)."""
+        log = self.get_logger()
+        run = TrainRun.open(self.schedule, self.network, self.buffer.motor_dim, self.buffer.sensation_dim,
+                            self.buffer, device=self.device, threads=self.torch_threads,
+                            checkpoint=self.checkpoint or None, resume="required" if self.resume else "never",
+                            evaluation=_Published(self), say=log.info, warn=log.warning)
+        if run.resumed_from is None:
+            log.info(f"normalisation fixed from {len(self.buffer)} warm-up transitions; "
+                     f"training {self.steps} steps on {run.trainer.device}")
+        return run
 
     def _train_loop(self) -> None:
         try:
             while not self._stop.is_set():
                 self._drain()
-                if self.trainer is None:
+                if self.run is None:
                     if self.buffer is not None and len(self.buffer) >= self.warmup:
-                        self.trainer = self._make_trainer()
-                        self._report()
+                        self.run = self._open_run()
+                        self.run.begin()          # publishes the first step's status and encoding
                     else:
                         time.sleep(0.01)
                     continue
-                step = self.trainer.step_count
-                if step >= self.steps or self.trainer.stopped.all():
-                    if not self.done:
-                        self.done = True
-                        self._report(encoding=self._encoded_step != step)  # the status says done
-                        missing = self.not_received()
-                        done = f"done: step {step}, loss {self.last_loss:.4g}, {self.received} transitions received"
-                        if missing:
-                            self.get_logger().warning(f"{done}; {missing}")
-                        else:
-                            self.get_logger().info(done)
-                        if self.exit_when_done:
-                            self.finish(0)
-                    elif self._encoded_step != step:
-                        self._publish_encoding()  # the probe grid came only after the last step
+                if self.run.done or self.run.step >= self.steps:
+                    self._when_done()
                     time.sleep(0.05)
                     continue
-                chunk = min(self.eval_every - step % self.eval_every, 20, self.steps - step)
-                t0 = time.perf_counter()
-                losses = self.trainer.train(self.buffer, n_steps=chunk, progress=False, eval_every=10**12)
-                if self.trainer.step_count == step:  # no progress possible: the trainer's own limit
+                t0, step = time.perf_counter(), self.run.step
+                if self.run.advance(self.buffer, 20) == 0:   # no progress possible: the trainer's own limit
                     self.steps = step
                     continue
-                self._rate = chunk / max(time.perf_counter() - t0, 1e-9)
-                self.last_loss = float(np.asarray(losses).reshape(-1)[0])
-                if self.trainer.step_count % self.eval_every == 0:
-                    self._report()
-        except Exception as exc:  # a diverged loss or a bug: say so and make the process fail
+                self._rate = (self.run.step - step) / max(time.perf_counter() - t0, 1e-9)
+                self.last_loss = float(self.run.trainer.last_loss[0])
+        except Exception as exc:  # a diverged loss, a checkpoint of another run, a bug: say so and fail
             self.get_logger().error(f"training stopped: {exc}")
             self.finish(1)
 
-    def _report(self, encoding: bool = True) -> None:
+    def _when_done(self) -> None:
+        """Once: the last step's status (done) and encoding, its checkpoint, the closing line; later,
+        the final encoding for a probe grid that came only after the last step."""
+        step = self.run.step
+        if self.done:
+            if self._encoded_step != step:
+                self._publish_encoding()
+            return
+        self.done = True
+        evaluated = self.run.last_eval_step == step
+        self.run.finish()              # evaluates (the status says done) unless done at this step
+        if evaluated:
+            self._publish_status()
+            if self._encoded_step != step:
+                self._publish_encoding()
+        missing = self.not_received()
+        done = f"done: step {step}, loss {self.last_loss:.4g}, {self.received} transitions received"
+        if missing:
+            self.get_logger().warning(f"{done}; {missing}")
+        else:
+            self.get_logger().info(done)
+        if self.exit_when_done:
+            self.finish(0)
+
+    def _report(self, losses: np.ndarray) -> None:
+        """An evaluation: the status, then the probe grid's encoding."""
+        self.last_loss = float(np.asarray(losses).reshape(-1)[0])
+        probe = self._publish_status()
+        self._publish_encoding(probe)
+
+    def _publish_status(self) -> np.ndarray | None:
+        """The status at the current step; returns the probe grid when it fits the motor."""
         tr = self.trainer
         step = tr.step_count
         self._reported_step = step
@@ -260,16 +271,14 @@ class LearnerNode(SmNode):
             {"step": step, "loss": self.last_loss, "lr": float(np.asarray(tr.lr()).reshape(-1)[0]),
              "buffer": len(self.buffer) if self.buffer is not None else 0, "received": received,
              "rejected": self.rejections.total,
-             "gaps": self.sequences.gaps[self.resolve_topic_name(topics.TRANSITIONS.name)], "steps_per_s": self._rate, "done": int(self.done)},
+             "gaps": self.sequences.gaps[self.resolve_topic_name(topics.TRANSITIONS.name)], "steps_per_s": self._rate,
+             "done": int(self.done)},
             self.get_name(), stamp_ns=self.now_ns()))
         if probe is not None and probe.shape[1] != tr.motor_dim:
             self.rejections.reject(topics.PROBE_MOTOR.name, ContractError(
                 "layout.dim[motor].size", probe.shape[1], f"the motor has {tr.motor_dim} components"))
             probe = None
-        if encoding:
-            self._publish_encoding(probe)
-        if self.checkpoint and step > 0:
-            tr.save(self.checkpoint)
+        return probe
 
     def _publish_encoding(self, probe: np.ndarray | None = None) -> None:
         """The probe grid's encoding at the current step, once a probe grid is known (a grid that
@@ -306,10 +315,27 @@ class LearnerNode(SmNode):
         missing = self.not_received()
         if missing:
             self.get_logger().warning(f"stopping at step {self.trainer.step_count if self.trainer else 0}: {missing}")
-        tr = self.trainer
-        if self.checkpoint and tr is not None and tr.step_count > 0 and not self.thread.is_alive():
-            tr.save(self.checkpoint)
-            self.get_logger().info(f"saved {self.checkpoint} at step {tr.step_count}")
+        if self.run is not None and not self.thread.is_alive():
+            self.run.close()
+            if self.checkpoint and self.run.step > 0:
+                self.run.save()        # the current step: a resumed run continues where this one stopped
+                self.get_logger().info(f"saved {self.checkpoint} at step {self.run.step}")
+
+
+class _Published:
+    """The learner's evaluation (sm_learner.run.Evaluation): its status and the encoding, published."""
+
+    def __init__(self, node: LearnerNode):
+        self.node = node
+
+    def open(self, resumed_from: int | None) -> None:
+        pass
+
+    def __call__(self, trainer: Trainer, step: int, losses: np.ndarray) -> None:
+        self.node._report(losses)
+
+    def close(self) -> None:
+        pass
 
 
 def main() -> None:

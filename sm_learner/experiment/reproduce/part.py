@@ -19,10 +19,10 @@ from sm_msgs_py import signals
 from sm_sim import Exploration
 
 from ...data import TransitionData
-from ...device import apply_thread_policy
-from ...history import History, read_history, truncate_history
+from ...history import ProbeHistory, read_history
 from ...metrics import dissimilarities, principal_components, q_h
-from ...trainer import TrainConfig, Trainer
+from ...run import Schedule, TrainRun
+from ...trainer import Trainer
 from ..outputs import write_json
 from .cases import CHECKPOINT, FINAL, RESULT, Case
 
@@ -93,21 +93,39 @@ def load_result(case: Case, out: Path, seed: int) -> dict | None:
     return done if done.get("config") == case.config_key(seed) else None
 
 
-def _trainer(case: Case, datasets, seed: int, ckpt: Path, meta: Path, key: dict, device, threads, progress):
-    """The part's Trainer: resumed from its checkpoint when that was written for this key."""
+class _Evaluation(ProbeHistory):
+    """The part's histories (one per regime, a trial's rows labelled by its trial number) and one
+    progress line per evaluation after the first."""
+
+    def __init__(self, case: Case, cdir: Path, grids, positions, progress: Progress):
+        files = {cdir / f"{r}.csv": [(i, k) for i, (rr, k) in enumerate(case.members) if rr == r]
+                 for r in case.regimes}
+        super().__init__(files, grids, positions)
+        self.case, self.progress = case, progress
+        self.run: TrainRun | None = None
+
+    def __call__(self, trainer: Trainer, step: int, losses) -> None:
+        super().__call__(trainer, step, losses)
+        if self.run is None or step == self.run.resumed_from or step == 0:
+            return
+        members = self.case.members
+        qtxt = " ".join(f"{r} {np.mean([q['Q_p'] for q, (rr, _) in zip(self.last, members) if rr == r]):.4f}"
+                        for r in self.case.regimes)
+        self.progress.update(self.case, step, self.run.rate, f"Q_p {qtxt}", f"{self.case.name}/{self.case.tag}")
+
+
+def _open_run(case: Case, datasets, evaluation: _Evaluation, seed: int, ckpt: Path, resume: bool, device,
+              threads, progress: Progress) -> TrainRun:
+    """The part's TrainRun: its checkpoint continued when it was written for this configuration."""
     label = f"{case.name}/{case.tag}"
-    if ckpt.exists() and meta.exists() and json.loads(meta.read_text()).get("config") == key:
-        trainer = Trainer.load(ckpt, device=device)
-        apply_thread_policy(threads)
-        progress.say(f"{label}: resuming from step {trainer.step_count} ({ckpt})")
-        return trainer, float(json.loads(meta.read_text()).get("train_s", 0.0))
-    config = TrainConfig(max_steps=case.steps, lr_decay_steps=case.lr_decay_steps or max(1, case.steps),
-                         dim_h=case.dim_h, activation=case.activation, init=case.init, seed=seed,
-                         eval_every=case.eval_every, status_every=10 ** 9)
-    trainer = Trainer(config, datasets[0].motor_dim, datasets[0].sensation_dim, members=len(case.members),
-                      seeds=[seed + k for _, k in case.members], device=device, threads=threads)
-    trainer.fit_normalization(datasets)
-    return trainer, 0.0
+    network = {"dim_h": case.dim_h, "activation": case.activation, "init": case.init, "seed": seed}
+    run = TrainRun.open(Schedule(case.steps, case.eval_every, case.lr_decay_steps), network,
+                        datasets[0].motor_dim, datasets[0].sensation_dim, datasets, members=len(case.members),
+                        seeds=[seed + k for _, k in case.members], device=device, threads=threads, checkpoint=ckpt,
+                        resume="if_matching" if resume else "never", identity=case.config_key(seed),
+                        evaluation=evaluation, say=lambda text: progress.say(f"{label}: {text}"))
+    evaluation.run = run
+    return run
 
 
 def run_case(case: Case, out: Path, seed: int, progress: Progress, device: str | None = None,
@@ -121,70 +139,46 @@ def run_case(case: Case, out: Path, seed: int, progress: Progress, device: str |
         progress.say(f"{label}: already done ({cdir / RESULT.format(case.tag)}), kept")
         progress.finish(case)
         return done
-    key = case.config_key(seed)
     t_start, cpu_start = time.time(), time.process_time()
     datasets, grids, positions, visited, discards = collect(case, seed, progress)
     collect_s = time.time() - t_start
-    members = case.members
-    ckpt, meta = cdir / CHECKPOINT.format(case.tag), cdir / f"checkpoint_{case.tag}.json"
+    ckpt = cdir / CHECKPOINT.format(case.tag)
     if not resume:
-        for stale in (ckpt, meta):
-            stale.unlink(missing_ok=True)
-    trainer, prior_s = _trainer(case, datasets, seed, ckpt, meta, key, device, threads, progress)
-    for r in case.regimes:
-        truncate_history(cdir / f"{r}.csv", trainer.step_count + (0 if trainer.step_count == 0 else 1))
-    histories = {r: History(cdir / f"{r}.csv", append=trainer.step_count > 0) for r in case.regimes}
-    t_train = time.time()
-    mark = {"t": t_train, "step": trainer.step_count}
-
-    def evaluate(tr: Trainer, step: int, losses) -> list[dict]:
-        qs = tr.evaluate(grids, positions)
-        lrs = tr.lr()
-        for i, (r, k) in enumerate(members):
-            histories[r].log(step, k, losses[i], qs[i]["Q_p"], qs[i]["Q_h"], lrs[i])
-        return qs
-
-    def callback(tr: Trainer, step: int, losses) -> None:
-        qs = evaluate(tr, step, losses)
-        tr.save(ckpt)
-        now = time.time()
-        write_json(meta, {"config": key, "train_s": prior_s + now - t_train}, indent=None)
-        rate = (step - mark["step"]) * len(members) / max(now - mark["t"], 1e-9)
-        qtxt = " ".join(f"{r} {np.mean([q['Q_p'] for q, (rr, _) in zip(qs, members) if rr == r]):.4f}"
-                        for r in case.regimes)
-        progress.update(case, step, rate, f"Q_p {qtxt}", label)
-
-    if trainer.step_count == 0:
-        evaluate(trainer, 0, trainer.last_loss)
-    remaining = case.steps - trainer.step_count
-    if remaining > 0:
-        trainer.train(datasets, n_steps=remaining, callback=callback, progress=False, eval_every=case.eval_every,
-                      should_stop=signals.requested)
+        ckpt.unlink(missing_ok=True)
+    run = _open_run(case, datasets, _Evaluation(case, cdir, grids, positions, progress), seed, ckpt, resume,
+                    device, threads, progress)
+    try:
+        run.run(datasets, should_stop=signals.requested)
         signals.raise_if_requested()         # stopped between two steps: the last evaluation's checkpoint stays
-    if trainer.step_count % case.eval_every:
-        evaluate(trainer, trainer.step_count, trainer.last_loss)
-    for h in histories.values():
-        h.close()
-    train_s = prior_s + time.time() - t_train
+    finally:
+        run.close()
+    result = _result(case, run, seed, grids, positions, visited, discards, cdir,
+                     collect_s=collect_s, wall_s=time.time() - t_start, cpu_s=time.process_time() - cpu_start)
+    write_json(cdir / RESULT.format(case.tag), result, indent=1)
+    ckpt.unlink(missing_ok=True)
+    progress.finish(case)
+    progress.say(f"{label}: done in {fmt_s(result['wall_s'])} (collect {fmt_s(collect_s)}, "
+                 f"train {fmt_s(result['train_s'])})")
+    return result
+
+
+def _result(case: Case, run: TrainRun, seed: int, grids, positions, visited, discards, cdir: Path,
+            collect_s: float, wall_s: float, cpu_s: float) -> dict:
+    """The part's result file (and its final encodings, ``final_<tag>.npz``)."""
+    trainer, members = run.trainer, case.members
     h_final = trainer.encode(grids)
     h_final = h_final[None] if len(members) == 1 else h_final
     np.savez_compressed(cdir / FINAL.format(case.tag), grid=grids, positions=positions, h=h_final, visited=visited,
                         regimes=np.array([r for r, _ in members]), trials=np.array([k for _, k in members]))
-    result = {"case": case.name, "world": case.world, "config": key, "device": str(trainer.device),
-              "collect_s": round(collect_s, 1), "train_s": round(train_s, 1),
-              "wall_s": round(time.time() - t_start + prior_s, 1), "steps_done": int(trainer.step_count),
-              # this process's CPU time (a resumed part: since its resume): what the part cost the
-              # machine whatever else ran beside it
-              "cpu_s": round(time.process_time() - cpu_start, 1),
-              "torch_threads": torch.get_num_threads(),
-              "regimes": {r: regime_result(case, r, trainer, h_final, positions, visited, discards, cdir)
-                          for r in case.regimes}}
-    write_json(cdir / RESULT.format(case.tag), result, indent=1)
-    for p in (ckpt, meta):
-        p.unlink(missing_ok=True)
-    progress.finish(case)
-    progress.say(f"{label}: done in {fmt_s(result['wall_s'])} (collect {fmt_s(collect_s)}, train {fmt_s(train_s)})")
-    return result
+    return {"case": case.name, "world": case.world, "config": case.config_key(seed), "device": str(trainer.device),
+            "collect_s": round(collect_s, 1), "train_s": round(run.train_s, 1),
+            "wall_s": round(wall_s + run.prior_train_s, 1), "steps_done": int(trainer.step_count),
+            # this process's CPU time (a resumed part: since its resume): what the part cost the
+            # machine whatever else ran beside it
+            "cpu_s": round(cpu_s, 1),
+            "torch_threads": torch.get_num_threads(),
+            "regimes": {r: regime_result(case, r, trainer, h_final, positions, visited, discards, cdir)
+                        for r in case.regimes}}
 
 
 def regime_result(case: Case, regime: str, trainer: Trainer, h_final, positions, visited, discards,
