@@ -35,14 +35,14 @@ import os
 import sys
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from sm_msgs_py import codecs, signals, topics
-from sm_msgs_py.bag import BagDamagedWarning, BagReader, bag_files
+from sm_msgs_py import signals
+from sm_msgs_py.bag import BagDamagedWarning
 from sm_msgs_py.errors import ContractError
 
 from ..data import TransitionData
@@ -51,197 +51,18 @@ from ..history import ProbeHistory
 from ..run import Schedule, TrainRun
 from ..trainer import Trainer
 from .outputs import write_json
+from .replay_bags import BagContents, ReplayError, ReplayWarning, _warn, load_bags, load_robot_bags
 
 __all__ = ["BagContents", "ReplayError", "ReplayWarning", "load_bags", "main", "replay"]
 
 log = logging.getLogger(__name__)
 
-READ_TOPICS = (topics.WORLD_DESCRIPTION.name, topics.PROBE_MOTOR.name, topics.PROBE_POSITION.name,
-               topics.TRANSITIONS.name)
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.csv"
 SUMMARY = "replay_summary.json"
 CURVES = "curves.png"
 PROJECTION = "projection.png"
 MAX_LISTED_SKIPS = 200          # skipped messages listed one by one in the summary (all are counted)
-
-
-class ReplayError(ValueError):
-    """The bags cannot be replayed (no /sm/transitions, no usable transition, inconsistent sizes)."""
-
-
-class ReplayWarning(UserWarning):
-    """A message was skipped, or the bags disagree about something replay could work around."""
-
-
-def _warn(text: str) -> None:
-    log.warning(text)
-    warnings.warn(text, ReplayWarning, stacklevel=3)
-
-
-# ------------------------------------------------------------------------------------ reading
-@dataclass
-class BagContents:
-    """What replay takes from the bags."""
-
-    data: TransitionData
-    world: Optional[codecs.WorldDescription]
-    probe_motor: Optional[np.ndarray]
-    probe_position: Optional[np.ndarray]
-    sizes_from: str                                   # "world_description" or "first message"
-    skipped: list = field(default_factory=list)       # one dict per skipped message
-    bags: list = field(default_factory=list)          # one report per bag file
-
-    @property
-    def skipped_count(self) -> int:
-        return len(self.skipped)
-
-    @property
-    def damage(self) -> list:
-        return [{"path": b["path"], "error": b["error"], "lost": b["lost"]} for b in self.bags if b["damaged"]]
-
-    @property
-    def can_evaluate(self) -> bool:
-        return self.probe_motor is not None and self.probe_position is not None
-
-
-def _bag_files(path: Path) -> list[Path]:
-    """A bag file, or a rosbag2 bag folder (the files its metadata.yaml lists, else its ``*.mcap``)."""
-    return bag_files(path)
-
-
-def _deserialize(raw: bytes, type_name: str, topic: "topics.Topic"):
-    from sm_msgs_py.bag import deserialize
-
-    if type_name and type_name != topic.type:
-        raise ContractError("type", type_name, f"{topic.name} must be {topic.type}")
-    return deserialize(raw, topic.type)
-
-
-def load_bags(bag_paths: Iterable) -> BagContents:
-    """Read and decode the transitions, world description and probe grid of the bags."""
-    if isinstance(bag_paths, (str, os.PathLike)):
-        bag_paths = [bag_paths]
-    files = [f for p in bag_paths for f in _bag_files(Path(p))]
-    if not files:
-        raise ReplayError("no bag given")
-    skipped: list[dict] = []
-    reports: list[dict] = []
-    raw_transitions: list[tuple[dict, int, int, bytes, str]] = []   # (report, index, log time, cdr, type)
-    world = world_from = None
-    probe_m_msgs: list[tuple[Path, Any]] = []
-    probe_p_msgs: list[tuple[Path, Any]] = []
-
-    def skip(path, topic, index, log_time, exc: ContractError, report=None):
-        entry = {"bag": str(path), "topic": topic, "index": index, "log_time_ns": log_time,
-                 "field": exc.field, "reason": str(exc)}
-        skipped.append(entry)
-        if report is not None:
-            report["skipped"] += 1
-        _warn(f"{path}: {topic} message #{index} (log time {log_time}) skipped: field {exc.field}: {exc}")
-
-    for path in files:
-        reader = BagReader(path)
-        bag_topics = reader.topics()
-        found = topics.find(bag_topics, topics.TRANSITIONS)
-        if not found:
-            raise ReplayError(f"{path}: bag has no {topics.TRANSITIONS.absolute} topic (under any namespace; "
-                              f"topics: {sorted(bag_topics) or 'none readable'})")
-        if len(found) > 1:
-            raise ReplayError(f"{path}: bag holds the transitions of several namespaces {found}; "
-                              "record (or replay) one stack per bag")
-        namespace = topics.namespace_of(found[0], topics.TRANSITIONS)
-        # the bag's (absolute) names of the topics replay reads -> their relative contract name
-        in_bag = {topics.resolve(name, namespace): name for name in READ_TOPICS}
-        report = {"path": str(path), "transitions_messages": 0, "transitions": 0, "skipped": 0,
-                  "world_description": None, "probe": False, "damaged": False, "error": "", "lost": 0}
-        reports.append(report)
-        counters = {t: 0 for t in READ_TOPICS}
-        for m in reader.messages(in_bag, decode=False):
-            signals.raise_if_requested()     # Ctrl-C while reading: between two messages
-            name = in_bag[m.topic]
-            index = counters[name]
-            counters[name] += 1
-            if name == topics.TRANSITIONS.name:
-                raw_transitions.append((report, index, m.log_time_ns, m.message, m.type_name))
-                continue
-            spec = {t.name: t for t in (topics.WORLD_DESCRIPTION, topics.PROBE_MOTOR, topics.PROBE_POSITION)}[name]
-            try:
-                msg = _deserialize(m.message, m.type_name, spec)
-                if name == topics.WORLD_DESCRIPTION.name:
-                    desc = codecs.decode_world_description(msg)
-                    report["world_description"] = desc.to_dict()
-                    if world is None:
-                        world, world_from = desc, path
-                    elif (len(desc.joint_names), desc.sensation_size) != (len(world.joint_names), world.sensation_size):
-                        raise ReplayError(
-                            f"{path}: world description has {len(desc.joint_names)} motors and sensation size "
-                            f"{desc.sensation_size}, but {world_from} has {len(world.joint_names)} and "
-                            f"{world.sensation_size}: these bags cannot be replayed together")
-                    elif desc.to_dict() != world.to_dict():
-                        _warn(f"{path}: world description differs from {world_from}'s "
-                              f"({desc.world} seed {desc.seed} vs {world.world} seed {world.seed}); "
-                              "training on the union of their transitions")
-                elif name == topics.PROBE_MOTOR.name:
-                    probe_m_msgs.append((path, index, m.log_time_ns, msg))
-                else:
-                    probe_p_msgs.append((path, index, m.log_time_ns, msg))
-            except ContractError as exc:
-                skip(path, m.topic, index, m.log_time_ns, exc, report)
-        report["damaged"] = reader.damaged
-        report["error"] = reader.error
-        report["lost"] = reader.lost
-        report["transitions_messages"] = counters[topics.TRANSITIONS.name]
-
-    # Sizes: the world description when there is one, else the first decodable message.
-    motor_dim = sensation_dim = None
-    sizes_from = "first message"
-    if world is not None:
-        motor_dim, sensation_dim, sizes_from = len(world.joint_names), world.sensation_size, "world_description"
-    blocks: list[codecs.Transitions] = []
-    for report, index, log_time, raw, type_name in raw_transitions:
-        try:
-            batch = codecs.decode_transitions(_deserialize(raw, type_name, topics.TRANSITIONS), motor_dim, sensation_dim)
-        except ContractError as exc:
-            skip(report["path"], topics.TRANSITIONS.absolute, index, log_time, exc, report)
-            continue
-        if motor_dim is None:
-            motor_dim, sensation_dim = batch.m_t.shape[1], batch.s_t.shape[1]
-        blocks.append(batch)
-        report["transitions"] += len(batch)
-    if not blocks:
-        raise ReplayError(f"no usable {topics.TRANSITIONS.absolute} message in {', '.join(map(str, files))} "
-                          f"({len(raw_transitions)} read, {len(skipped)} skipped)")
-    data = TransitionData(*(np.concatenate([getattr(b, k) for b in blocks]) for k in ("m_t", "s_t", "m_t1", "s_t1")))
-
-    probe_m = probe_p = None
-    for items, label, cols in ((probe_m_msgs, "motor", motor_dim), (probe_p_msgs, "position", None)):
-        got = None
-        for path, index, log_time, msg in items:
-            topic = topics.PROBE_MOTOR.absolute if label == "motor" else topics.PROBE_POSITION.absolute
-            try:
-                arr = codecs.decode_matrix(msg, "probe", label, cols)
-            except ContractError as exc:
-                skip(path, topic, index, log_time, exc, next(r for r in reports if r["path"] == str(path)))
-                continue
-            if got is None:
-                got = arr
-                next(r for r in reports if r["path"] == str(path))["probe"] = True
-            elif arr.shape != got.shape or not np.array_equal(arr, got):
-                _warn(f"{path}: {topic} differs from the first one read; using the first")
-        if label == "motor":
-            probe_m = got
-        else:
-            probe_p = got
-    if (probe_m is None) != (probe_p is None):
-        missing = topics.PROBE_POSITION.absolute if probe_p is None else topics.PROBE_MOTOR.absolute
-        _warn(f"no usable {missing} in the bags: Q_p / Q_h are not evaluated")
-        probe_m = probe_p = None
-    elif probe_m is not None and probe_m.shape[0] != probe_p.shape[0]:
-        _warn(f"{topics.PROBE_MOTOR.absolute} has {probe_m.shape[0]} rows but {topics.PROBE_POSITION.absolute} has "
-              f"{probe_p.shape[0]}: Q_p / Q_h are not evaluated")
-        probe_m = probe_p = None
-    return BagContents(data, world, probe_m, probe_p, sizes_from, skipped, reports)
 
 
 def _fingerprint(data: TransitionData) -> str:
@@ -279,30 +100,6 @@ def _stats(values: Sequence[float]) -> tuple[float, float]:
 
 
 # ------------------------------------------------------------------------------------ replay
-def load_robot_bags(bag_paths, robot_config) -> BagContents:
-    """``--robot FILE``: pair the bags' raw robot topics into transitions with the live bridge's core
-    (:mod:`sm_sim.ros.robot_bag`), instead of reading recorded ``/sm/transitions``."""
-    from sm_sim.ros.robot_bag import RobotBagError, pair_robot_bags
-    from sm_sim.robot import load_robot_config
-
-    cfg = load_robot_config(robot_config) if isinstance(robot_config, (str, os.PathLike)) else robot_config
-    try:
-        r = pair_robot_bags(bag_paths, cfg)
-    except RobotBagError as exc:
-        raise ReplayError(str(exc)) from None
-    for entry in r.skipped[:20]:
-        _warn(f"{entry['bag']}: {entry['topic']} message #{entry['index']} skipped: {entry['reason']}")
-    if not len(r.m_t):
-        raise ReplayError(f"no transition could be paired from {', '.join(map(str, bag_paths))}: "
-                          f"pairing counters {r.counters}")
-    bags = [{**b, "transitions_messages": 0, "transitions": 0, "skipped": 0, "world_description": None,
-             "probe": r.probe_position is not None, "lost": 0} for b in r.bags]
-    bags[0]["transitions"] = len(r.m_t)
-    bags[0]["pairing"] = r.counters
-    return BagContents(TransitionData(r.m_t, r.s_t, r.m_t1, r.s_t1), r.world, r.probe_motor, r.probe_position,
-                       "robot config", r.skipped, bags)
-
-
 @dataclass(frozen=True)
 class ReplayOptions:
     """One offline replay, as sm-replay's flags give it (``replay()`` takes the same as keywords)."""
