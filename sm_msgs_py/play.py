@@ -169,16 +169,44 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
     one, unless ``force``: checked before playing and every half second while playing."""
     if rate < 0:
         raise ValueError(f"rate={rate}: must be 0 (as fast as subscribers take it) or positive")
-    ros_env.configure(os.environ)
-    import rclpy
-    from rclpy.duration import Duration
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    from .bag import message_class
-
     files = bag_files(Path(bag))
     wanted = {("/" + t.lstrip("/")) for t in topics} if topics else None
     channels, total = bag_channels(files, wanted)
+    commands = _refuse_commands(bag, channels, wanted, allow_commands)
+    say = (lambda text: None) if quiet else (lambda text: print(f"[sm-play] {text}", flush=True))
+    ros_env.configure(os.environ)
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = signals.install()  # Ctrl-C: a request the loops below check, never an exception in rclpy
+    rclpy.init(args=["sm_play"], signal_handler_options=SignalHandlerOptions.NO)
+    player = _Player(rclpy.create_node("sm_play"), channels, commands, rate, clock, force, stop)
+    try:
+        with warnings.catch_warnings():          # a damaged file is reported by file_messages
+            warnings.simplefilter("ignore", BagDamagedWarning)
+            player.wait_for_subscribers(wait, say)
+            say(f"playing {total if total is not None else 'the'} message(s) on {len(player.pubs)} topic(s) from "
+                f"{bag} at {'as fast as subscribers take it' if rate == 0 else f'rate {rate:g}'}"
+                f"{' in a loop' if loop else ''}")
+            late: dict = {}
+            while not stop.requested:
+                player.play_once(bag_messages(files, wanted, late))
+                if not loop:
+                    break
+            player.drain()
+        for path, n in late.items():
+            say(f"{path}: {n} message(s) more than {REORDER_NS * 1e-9:g} s (or {REORDER_BYTES >> 20} MB) out of "
+                f"log-time order: played as read")
+        say("published " + ", ".join(f"{t}: {n}" for t, n in player.counts.items()))
+    finally:
+        player.node.destroy_node()
+        rclpy.try_shutdown()
+    return player.counts
+
+
+def _refuse_commands(bag: str, channels: dict, wanted: Optional[set], allow_commands: bool) -> list[str]:
+    """The played command topics; ValueError for a --topics name the bag lacks, or for command
+    topics without --allow-commands."""
     if wanted:
         missing = sorted(wanted - set(channels))
         if missing:
@@ -188,101 +216,105 @@ def play(bag: str, topics: Optional[Sequence[str]] = None, rate: float = 1.0, lo
         raise ValueError(f"{bag} holds command topics {commands} ({', '.join(sorted({channels[t][0] for t in commands}))}"
                          f"): playing them would drive a live arm; leave them out with --topics, or pass "
                          f"--allow-commands when no arm listens")
-    say = (lambda text: None) if quiet else (lambda text: print(f"[sm-play] {text}", flush=True))
-    from rclpy.signals import SignalHandlerOptions
+    return commands
 
-    stop = signals.install()  # Ctrl-C: a request the loops below check, never an exception in rclpy
-    rclpy.init(args=["sm_play"], signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node("sm_play")
-    counts = {t: 0 for t in channels}
-    quiet_damage = warnings.catch_warnings()     # a damaged file is reported by file_messages
-    quiet_damage.__enter__()
-    warnings.simplefilter("ignore", BagDamagedWarning)
-    try:
-        pubs = {}
+
+class _Player:
+    """The publishers (each topic with its recorded QoS), the optional /clock, and the pacing."""
+
+    def __init__(self, node, channels: dict, commands: list[str], rate: float, clock: bool, force: bool, stop):
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        from .bag import message_class
+
+        self.node, self.commands, self.rate, self.force, self.stop = node, commands, rate, force, stop
+        self.counts = {t: 0 for t in channels}
+        self.pubs = {}
         for topic, (type_name, q) in channels.items():
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(q["depth"], 1000 if rate == 0 else 10),
                              reliability=ReliabilityPolicy.RELIABLE if q["reliable"] else ReliabilityPolicy.BEST_EFFORT,
                              durability=(DurabilityPolicy.TRANSIENT_LOCAL if q["transient_local"]
                                          else DurabilityPolicy.VOLATILE))
-            pubs[topic] = (node.create_publisher(message_class(type_name), topic, qos), q["reliable"])
-        clock_pub = None
+            self.pubs[topic] = (node.create_publisher(message_class(type_name), topic, qos), q["reliable"])
+        self.clock_pub = self.clock_msg = None
         if clock:
             from rosgraph_msgs.msg import Clock
-            clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(
+            self.clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(
                 history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE))
-            clock_msg = Clock()
+            self.clock_msg = Clock()
+        self.window: dict[str, int] = {}
+        self.unacked = {t: 0 for t in self.pubs}
+
+    def wait_for_subscribers(self, wait: float, say) -> None:
+        """Until every played topic has a subscriber (at most ``wait`` s); then the command check
+        and, for --rate 0, how many messages may be in flight per topic."""
+        import rclpy
+        from rclpy.qos import HistoryPolicy
+
         deadline = time.monotonic() + wait
-        while time.monotonic() < deadline and not stop.requested:
-            if all(p.get_subscription_count() > 0 for p, _ in pubs.values()) and (
-                    clock_pub is None or clock_pub.get_subscription_count() > 0):
+        while time.monotonic() < deadline and not self.stop.requested:
+            if all(p.get_subscription_count() > 0 for p, _ in self.pubs.values()) and (
+                    self.clock_pub is None or self.clock_pub.get_subscription_count() > 0):
                 break
-            rclpy.spin_once(node, timeout_sec=0.05)
-        def check_commands() -> None:
-            for topic in commands:
-                readers = foreign_command_readers(node, topic)
-                if readers and not force:
-                    raise ValueError(f"{readers} subscribe to the command topic {topic}: playing would move a live arm; "
-                                     f"stop its controller first (or pass --force if it is a stand-in you mean to drive)")
-        check_commands()
-        unmatched = sorted(t for t, (p, _) in pubs.items() if p.get_subscription_count() == 0)
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        self.check_commands()
+        unmatched = sorted(t for t, (p, _) in self.pubs.items() if p.get_subscription_count() == 0)
         if unmatched:
             say(f"no subscriber after {wait:g}s on {unmatched}; playing anyway")
-        say(f"playing {total if total is not None else 'the'} message(s) on {len(pubs)} topic(s) from {bag} at "
-            f"{'as fast as subscribers take it' if rate == 0 else f'rate {rate:g}'}{' in a loop' if loop else ''}")
-        # rate 0: how many messages may be in flight per topic before waiting for acknowledgements
-        window = {}
-        for topic, (pub, reliable) in pubs.items():
-            depths = [i.qos_profile.depth for i in node.get_subscriptions_info_by_topic(topic)
+        for topic in self.pubs:
+            depths = [i.qos_profile.depth for i in self.node.get_subscriptions_info_by_topic(topic)
                       if i.qos_profile.history == HistoryPolicy.KEEP_LAST]
-            window[topic] = max(1, min(depths) // 2) if depths else 50
-        unacked = {t: 0 for t in pubs}
-        late: dict = {}
+            self.window[topic] = max(1, min(depths) // 2) if depths else 50
+
+    def check_commands(self) -> None:
+        for topic in self.commands:
+            readers = foreign_command_readers(self.node, topic)
+            if readers and not self.force:
+                raise ValueError(f"{readers} subscribe to the command topic {topic}: playing would move a live arm; "
+                                 f"stop its controller first (or pass --force if it is a stand-in you mean to drive)")
+
+    def play_once(self, messages: Iterator[tuple[int, str, bytes]]) -> None:
+        """One pass over the bag, paced by log time (``rate``), the clock starting from the bag's start."""
+        t0_wall, t0_log, last_clock = time.monotonic(), None, None
         next_check = time.monotonic() + 0.5
-        while not stop.requested:
-            t0_wall = time.monotonic()
-            t0_log = None
-            last_clock = None              # each loop starts the clock again from the bag's start
-            for log_ns, topic, data in bag_messages(files, wanted, late):
-                if stop.requested:
-                    break
-                if t0_log is None:
-                    t0_log = log_ns
-                if rate > 0:
-                    delay = t0_wall + (log_ns - t0_log) * 1e-9 / rate - time.monotonic()
-                    if delay > 0:
-                        time.sleep(delay)
-                if clock_pub is not None and (last_clock is None or log_ns >= last_clock + 10_000_000):
-                    clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(log_ns, 1_000_000_000)
-                    clock_pub.publish(clock_msg)
-                    last_clock = log_ns
-                if commands and time.monotonic() >= next_check:
-                    check_commands()          # a controller that appeared meanwhile stops the play
-                    next_check = time.monotonic() + 0.5
-                pub, reliable = pubs[topic]
-                pub.publish(data)
-                counts[topic] += 1
-                if rate == 0 and reliable:
-                    unacked[topic] += 1
-                    if unacked[topic] >= window[topic]:
-                        while not pub.wait_for_all_acked(Duration(seconds=0.5)) and not stop.requested:
-                            pass
-                        unacked[topic] = 0
-            if not loop:
+        for log_ns, topic, data in messages:
+            if self.stop.requested:
                 break
-        # let late acknowledgements and latched deliveries go out before the publishers vanish
-        for pub, reliable in pubs.values():
-            if reliable and not stop.requested:
+            t0_log = log_ns if t0_log is None else t0_log
+            if self.rate > 0:
+                delay = t0_wall + (log_ns - t0_log) * 1e-9 / self.rate - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            if self.clock_pub is not None and (last_clock is None or log_ns >= last_clock + 10_000_000):
+                self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = divmod(log_ns, 1_000_000_000)
+                self.clock_pub.publish(self.clock_msg)
+                last_clock = log_ns
+            if self.commands and time.monotonic() >= next_check:
+                self.check_commands()          # a controller that appeared meanwhile stops the play
+                next_check = time.monotonic() + 0.5
+            self.publish(topic, data)
+
+    def publish(self, topic: str, data: bytes) -> None:
+        """--rate 0 on a reliable topic: never more unacknowledged than the subscribers' window."""
+        from rclpy.duration import Duration
+
+        pub, reliable = self.pubs[topic]
+        pub.publish(data)
+        self.counts[topic] += 1
+        if self.rate == 0 and reliable:
+            self.unacked[topic] += 1
+            if self.unacked[topic] >= self.window[topic]:
+                while not pub.wait_for_all_acked(Duration(seconds=0.5)) and not self.stop.requested:
+                    pass
+                self.unacked[topic] = 0
+
+    def drain(self) -> None:
+        """Let late acknowledgements and latched deliveries go out before the publishers vanish."""
+        from rclpy.duration import Duration
+
+        for pub, reliable in self.pubs.values():
+            if reliable and not self.stop.requested:
                 pub.wait_for_all_acked(Duration(seconds=2.0))
-        for path, n in late.items():
-            say(f"{path}: {n} message(s) more than {REORDER_NS * 1e-9:g} s (or {REORDER_BYTES >> 20} MB) out of "
-                f"log-time order: played as read")
-        say("published " + ", ".join(f"{t}: {n}" for t, n in counts.items()))
-    finally:
-        quiet_damage.__exit__(None, None, None)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return counts
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -15,14 +15,31 @@ from .processes import Proc
 
 def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: list[Proc], status: str,
                   failed: list[str], elapsed: float, stalled: str = "") -> dict[str, Any]:
+    """summary.json (returned), metrics.csv and the plots of a finished run."""
+    metrics_csv = write_metrics(run_dir, obs)
+    plots = write_plots(config, run_dir, obs, metrics_csv)
+    bag_path = Path(config["_params"]["recorder"]["output"])
+    summary = build_summary(config, run_dir, obs, procs, status, failed, elapsed, stalled, bag_path)
+    summary["paths"].update(metrics=str(metrics_csv), plots=plots)
+    write_json(run_dir / "summary.json", summary, default=float)
+    return summary
+
+
+def write_metrics(run_dir: Path, obs: Observed) -> Path:
+    """The evaluator's metrics in the columns every history has (sm_learner.history.COLUMNS)."""
     from sm_learner.history import History
 
-    metrics_csv = run_dir / "metrics.csv"  # the columns every history has (sm_learner.history.COLUMNS)
+    metrics_csv = run_dir / "metrics.csv"
     t0 = obs.metrics[0].get("_received", 0.0) if obs.metrics else 0.0
     with History(metrics_csv, append=False) as history:
         for m in obs.metrics:
             history.log(int(m.get("step", -1)), 0, m.get("loss"), m.get("Q_p"), m.get("Q_h"), m.get("lr"),
                         wall_s=m.get("_received", t0) - t0)
+    return metrics_csv
+
+
+def write_plots(config: dict[str, Any], run_dir: Path, obs: Observed, metrics_csv: Path) -> dict[str, str]:
+    """The curves and the probe grid's projection; a failure is reported, never loses the summary."""
     plots: dict[str, str] = {}
     try:
         from sm_learner.plots import plot_curves, plot_projection
@@ -32,9 +49,12 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
         if obs.encoding is not None and obs.positions is not None and len(obs.encoding) == len(obs.positions):
             plots["projection"] = str(plot_projection(obs.encoding, obs.positions, run_dir / "projection.png",
                                                       title="probe grid: h projected into P vs p"))
-    except Exception as exc:  # plots are a convenience; a failure must not lose the summary
+    except Exception as exc:  # plots are a convenience
         plots["error"] = str(exc)
-    bag_path = Path(config["_params"]["recorder"]["output"])
+    return plots
+
+
+def bag_report(bag_path: Path) -> dict[str, Any]:
     bag_info: dict[str, Any] = {"path": str(bag_path)}
     if bag_path.exists():
         try:
@@ -43,6 +63,12 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
             bag_info.update(indexed=s.get("indexed"), message_counts=s.get("message_counts"))
         except Exception as exc:
             bag_info["error"] = str(exc)
+    return bag_info
+
+
+def build_summary(config: dict[str, Any], run_dir: Path, obs: Observed, procs: list[Proc], status: str,
+                  failed: list[str], elapsed: float, stalled: str, bag_path: Path) -> dict[str, Any]:
+    """Every check, the counters and the failure reasons; a failed check makes 'completed' 'incomplete'."""
     sim = source_counters(obs)
     rejected = {name: int(v.get("rejected", 0)) for name, v in obs.diagnostics.items()}
     final = dict(obs.metrics[-1]) if obs.metrics else {}
@@ -81,8 +107,8 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
         "latched_conflicts": {n: int(v.get("conflicts", 0)) for n, v in obs.diagnostics.items() if v.get("conflicts")},
         "paths": {"bag": str(bag_path), "checkpoint": (checkpoint_param if checkpoint_param and Path(checkpoint_param).is_file()
                                                 else None),
-                  "metrics": str(metrics_csv), "plots": plots, "logs": {p.name: str(p.log) for p in procs}},
-        "bag": bag_info,
+                  "logs": {p.name: str(p.log) for p in procs}},
+        "bag": bag_report(bag_path),
     }
     if config.get("robot"):
         summary["robot"] = robot_summary(config, sim)
@@ -94,7 +120,6 @@ def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
                 summary["status"] = "dry run"
         if q_unavailable(config):
             summary["final"]["Q"] = "unavailable: the robot config names no ground-truth source"
-    write_json(run_dir / "summary.json", summary, default=float)
     return summary
 
 
