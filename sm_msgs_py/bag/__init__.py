@@ -40,13 +40,13 @@ from .folder import FILE_STEM, METADATA_FILE, METADATA_VERSION, bag_file, bag_fi
 from .qos import qos_to_dicts, qos_to_yaml
 from .reader import BagDamagedWarning, BagMessage, BagReader
 from .repair import repair
-from .types import _interface_file, _type_name_of, deserialize, message_class, message_definition, type_hash
+from .types import _interface_file, _type_name_of, deserialize, full_name, message_class, message_definition, type_hash
 from .writer import CHUNK_SIZE, LIBRARY, MESSAGE_ENCODING, PROFILE, SCHEMA_ENCODING, BagWriter
 
 __all__ = [
     "BagDamagedWarning", "BagError", "BagFormatError", "BagMessage", "BagNotFoundError", "BagReader", "BagTopicError",
     "BagWriter", "CHUNK_SIZE", "FILE_STEM", "LIBRARY", "MESSAGE_ENCODING", "METADATA_FILE", "METADATA_VERSION",
     "PROFILE", "SCHEMA_ENCODING", "bag_file", "bag_files", "bag_summary", "deserialize", "main", "message_class",
-    "message_definition", "qos_to_dicts", "qos_to_yaml", "read_bag_metadata", "read_messages", "repair",
+    "full_name", "message_definition", "qos_to_dicts", "qos_to_yaml", "read_bag_metadata", "read_messages", "repair",
     "repaired_path", "type_hash", "_interface_file", "_type_name_of",
 ]

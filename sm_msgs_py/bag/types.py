@@ -35,7 +35,7 @@ def _split(type_name: str) -> tuple[str, str, str]:
     raise ValueError(f"type name {type_name!r}: expected pkg/msg/Type or pkg/Type")
 
 
-def _full_name(type_name: str) -> str:
+def full_name(type_name: str) -> str:
     pkg, ns, name = _split(type_name)
     return f"{pkg}/{ns}/{name}"
 
@@ -101,7 +101,7 @@ def message_definition(type_name: str) -> str:
 @lru_cache(maxsize=None)
 def type_hash(type_name: str) -> str:
     """``RIHS01_...`` type description hash from the wheels' .json, or "" when not found."""
-    full = _full_name(type_name)
+    full = full_name(type_name)
     try:
         data = json.loads(_interface_file(type_name, ".json").read_text())
     except (OSError, ValueError):

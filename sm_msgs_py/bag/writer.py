@@ -16,7 +16,7 @@ from .. import cdr
 from .errors import BagError, BagTopicError
 from .folder import FILE_STEM, METADATA_FILE, METADATA_VERSION, ROS_DISTRO, read_bag_metadata
 from .qos import _qos_list, qos_to_yaml
-from .types import _absolute, _full_name, _type_name_of, message_definition, type_hash
+from .types import _absolute, full_name, _type_name_of, message_definition, type_hash
 
 log = logging.getLogger("sm_msgs_py.bag")
 
@@ -97,11 +97,11 @@ class BagWriter:
         under the root namespace (``/sm/transitions``)."""
         name = _absolute(name)
         if name in self._channels:
-            if self._types[name] != _full_name(type_name):
+            if self._types[name] != full_name(type_name):
                 raise BagTopicError(f"{self.path}: topic {name} already added as {self._types[name]}, not {type_name}")
             return self._channels[name]
         self._check_open()
-        full = _full_name(type_name)
+        full = full_name(type_name)
         self._busy += 1
         try:
             if full not in self._schemas:

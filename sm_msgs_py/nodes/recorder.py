@@ -144,7 +144,7 @@ class Recorder(SmNode):
         offers = self._offers(name)
         self.writer.add_topic(name, type_name, offers or [offered or qos])
 
-        diag = bag._full_name(type_name) == "diagnostic_msgs/msg/DiagnosticArray"  # one stream per node name
+        diag = bag.full_name(type_name) == "diagnostic_msgs/msg/DiagnosticArray"  # one stream per node name
 
         def callback(data: bytes, info: Any) -> None:  # two arguments: rclpy passes the message info
             recv = time.time_ns()
