@@ -54,25 +54,54 @@ def dataflow_mermaid() -> str:
     return "\n".join(lines)
 
 
-def _package_imports() -> dict[tuple[str, str], set[str]]:
-    """(package, layer) -> the other project packages its modules import (read from the source)."""
-    out: dict[tuple[str, str], set[str]] = {}
+LAYERS = ("nodes", "ros", "experiment")
+
+
+def _layer_of(module: str) -> tuple[str, str] | None:
+    """('sm_sim', 'ros') for sm_sim.ros.robot_bag; None outside the project."""
+    parts = module.split(".")
+    if parts[0] not in PACKAGES:
+        return None
+    return parts[0], next((name for name in parts[1:] if name in LAYERS), "core")
+
+
+def _imported_modules(path: Path, module: str) -> set[str]:
+    """The absolute names of every module ``path`` imports (relative imports resolved)."""
+    out: set[str] = set()
+    package = module.split(".")[:-1] if path.name != "__init__.py" else module.split(".")
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package[: len(package) - (node.level - 1)]
+                base = ".".join(up + ([base] if base else []))
+            out.add(base)
+            out.update(f"{base}.{a.name}" for a in node.names)   # ``from . import codecs``
+    return out
+
+
+def _package_imports() -> dict[tuple[str, str], set[tuple[str, str]]]:
+    """(package, layer) -> the other (package, layer)s its modules import, read from the source:
+    shell-to-shell imports included, as they are."""
+    out: dict[tuple[str, str], set[tuple[str, str]]] = {}
     for pkg in PACKAGES:
         for path in sorted((ROOT / pkg).rglob("*.py")):
-            parts = path.relative_to(ROOT / pkg).parts
-            layer = next((name for name in ("nodes", "ros", "experiment") if name in parts), "core")
-            seen = out.setdefault((pkg, layer), set())
-            for node in ast.walk(ast.parse(path.read_text())):
-                names = ([a.name for a in node.names] if isinstance(node, ast.Import)
-                         else [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module
-                         else [])
-                seen.update(r for r in (n.split(".")[0] for n in names) if r in PACKAGES and r != pkg)
+            module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            here = _layer_of(module)
+            seen = out.setdefault(here, set())
+            for name in _imported_modules(path, module):
+                there = _layer_of(name)
+                if there is not None and there != here and (there[0] != pkg or there[1] != "core" or
+                                                            here[1] != "core"):
+                    seen.add(there)
     return out
 
 
 def layers_mermaid() -> str:
-    """Packages and their layers, an arrow for every import the code makes (so a wrong-way import
-    would show here, and tests/test_layering.py fails on it)."""
+    """Packages and their layers, an arrow for every import between layers the code makes (so a
+    wrong-way import would show here, and tests/test_layering.py fails on it)."""
     imports = _package_imports()
     ids = {(p, layer): f"{p}_{layer}" for p, layer in imports}
     lines = ["```mermaid", "flowchart BT"]
@@ -82,9 +111,10 @@ def layers_mermaid() -> str:
             if p == pkg:
                 lines.append(f"    {ident}[\"{pkg}/{'' if layer == 'core' else layer + '/'}\"]")
         lines.append("  end")
-    for (p, layer), targets in sorted(imports.items()):
+    for source, targets in sorted(imports.items()):
         for target in sorted(targets):
-            lines.append(f"  {ids[(p, layer)]} --> {target}_core")
+            if target in ids:
+                lines.append(f"  {ids[source]} --> {ids[target]}")
     lines.append("```")
     return "\n".join(lines)
 

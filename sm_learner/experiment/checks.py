@@ -240,7 +240,7 @@ def judge_bag(bag_path: Path, summary: Mapping[str, Any], report: Mapping[str, A
                 continue
             published[topic] = published.get(topic, 0) + n
         # a latest-value writer holds a value while a reader has not acknowledged the previous one
-        # (sm_msgs_py.node.HeldPublisher): one still held, or superseded, never reached anybody
+        # (sm_msgs_py.publishers.HeldPublisher): one still held, or superseded, never reached anybody
         for topic, n in per_topic(values, "superseded").items():
             if n:
                 problems.append(f"{topic} from {node}: {int(n)} value(s) superseded unsent (a reader did not "
