@@ -172,7 +172,7 @@ def test_a_run_whose_samples_all_fail_stops_as_failed_naming_the_fix(tmp_path):
     assert summary["robot"]["failed_samples_by_reason"] == {"clock_skew": 6}, summary["robot"]
     assert summary["robot"]["commands"] == 6 and summary["node_counters"]["sm_robot"]["final"] == 1
     # the console names the reason and the fix, whole (wrapped, never cut), and summary.json keeps it
-    from sm_sim.robot.pairing import FIXES
+    from sm_sim.robot.failures import FIXES
     reason = summary["robot"]["failure_reason"]
     assert reason.startswith("stopping: the last 6 samples all failed") and reason.endswith(FIXES["clock_skew"]), reason
     assert summary["failure_reasons"] == {"robot": reason}, summary["failure_reasons"]

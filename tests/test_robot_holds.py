@@ -24,8 +24,12 @@ NAMES = ["joint1", "joint2", "joint3", "joint4"]
 
 
 def test_mujoco_arm_stops_on_a_hold_whose_point_is_outside_the_limits(tmp_path):
+    """The stand-in's stop-where-you-are mode (hold_as_controller:=false): a stale hold point, even
+    one outside the limits, is not followed. By default it follows a hold's point as a controller
+    does; the explorer's holds are then planned from the measured pose (test_robot_first_day)."""
     log = tmp_path / "mujoco_arm.log"
-    proc = start(["-m", "sm_sim.nodes.mujoco_arm", "--ros-args", "-p", "seed:=1", "-p", "scene:=MM"], log)
+    proc = start(["-m", "sm_sim.nodes.mujoco_arm", "--ros-args", "-p", "seed:=1", "-p", "scene:=MM",
+                  "-p", "hold_as_controller:=false"], log)
     rclpy.init()
     node = rclpy.create_node("test_hold")
     js: list = []

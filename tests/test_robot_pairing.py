@@ -707,7 +707,7 @@ def test_controller_check_refuses_a_velocity_controller_a_permuted_or_partial_jo
 
 
 def test_images_are_resized_when_paired():
-    from sm_sim.robot.pairing import resize_image
+    from sm_sim.robot.readings import resize_image
     img = np.arange(4 * 6 * 3, dtype=np.float32)
     out = resize_image(img, 4, 6, (3, 2)).reshape(2, 3, 3)
     np.testing.assert_allclose(out[0, 0], img.reshape(4, 6, 3)[:2, :2].mean(axis=(0, 1)))

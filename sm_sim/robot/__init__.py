@@ -3,8 +3,10 @@ transitions, and the stand-in arm's motion model used by ``sm-fake-arm``."""
 from .config import (COMMAND_TYPES, IMAGE_ENCODINGS, RAY_POLICIES, SENSATION_TYPES, STAMP_SOURCES, GroundTruthConfig,
                      RobotConfig, RobotConfigError, load_robot_config, move_duration, peak_velocity,
                      robot_config_from_dict)
-from .pairing import (FIXES, HeldOut, LatencyWatch, MESSAGE_REJECTS, SAMPLE_FAILURES, PairedTransition, Pairer,
-                      RawImage, Sample, clean_ranges, image_sensation)
+from .clock_watch import LatencyWatch
+from .failures import FIXES, MESSAGE_REJECTS, SAMPLE_FAILURES
+from .pairing import Pairer
+from .readings import HeldOut, PairedTransition, RawImage, Sample, clean_ranges, image_sensation
 
 __all__ = ["COMMAND_TYPES", "IMAGE_ENCODINGS", "RAY_POLICIES", "SENSATION_TYPES", "STAMP_SOURCES", "GroundTruthConfig",
            "RobotConfig", "RobotConfigError", "load_robot_config", "move_duration", "peak_velocity",

@@ -50,218 +50,18 @@ from __future__ import annotations
 import collections
 import math
 from collections import Counter
-from dataclasses import dataclass
-from typing import Optional, Sequence, Union
+from typing import Optional, Sequence
 
 import numpy as np
 
-from .config import RAY_DEFAULTS, RobotConfig
+from .clock_watch import LatencyWatch
+from .config import RobotConfig
+from .failures import FIXES, MESSAGE_REJECTS, SAMPLE_FAILURES  # noqa: F401 - the pairer's words, re-exported
+from .readings import (HeldOut, PairedTransition, RawImage, Sample, SensationValue, Stamped,  # noqa: F401
+                       clean_ranges, image_sensation, resize_image)  # re-exported: the bridge's imports
 
-# Why a sample (one command) failed; a discarded pair is counted under its failed half's reason.
-SAMPLE_FAILURES = ("timeout", "joint_missing", "invalid_joint_state", "zero_stamp", "clock_skew", "latency",
-                   "sensation_missing", "invalid_reading", "ground_truth_missing", "preempted", "moved")
-# Why an input message was rejected (it changes nothing else).
-MESSAGE_REJECTS = ("joint_missing", "invalid_joint_state", "stamp_backwards", "zero_stamp", "invalid_reading",
-                   "invalid_ground_truth")
 SENSATION_BUFFER = 512
-# A clock offset persists, a backlog (a starved process reading a reliable stream late) passes:
-# the minimum latency over 10 s sees through a backlog of a few seconds.
-LATENCY_WINDOW_NS = 10_000_000_000
 FINISHED_KEPT = 64          # finished samples kept for the bridge's log until it takes them
-# What to do about a run whose samples all fail, by the reason (see :meth:`Pairer.diagnosis`).
-FIXES = {
-    "timeout": "the arm never settled within settle.timeout: check that the controller moves on the command "
-               "topic, and that settle.position_tolerance and settle.velocity_threshold suit its encoders",
-    "joint_missing": "the joint states do not name every joint of joints.names (or split messages do not meet "
-                     "within joint_states.stamp_bound): compare joints.names with the names the driver publishes",
-    "invalid_joint_state": "the joint states carry NaN positions or mismatched arrays: check the arm's driver",
-    "zero_stamp": "a stream has zero header stamps (its driver does not stamp): set stamp_source: arrival "
-                  "for it (joint_states, sensation or ground_truth)",
-    "clock_skew": "the sensor's stamps run ahead of the joint states' by more than clock.max_skew (its clock is "
-                  "ahead: a reading taken before settling would look as if taken after): synchronise the "
-                  "machines' clocks (chrony, PTP), or set sensation.stamp_source: arrival if its stamps are wrong",
-    "latency": "the sensor's messages arrive later after their stamps than the joint states' do, by more than "
-               "sensation.max_latency: a slow link or a loaded driver (or a clock that runs behind); stamps that "
-               "are right still pair correctly, later: raise sensation.max_latency (and settle.sensation_timeout "
-               "above it), or find what delays the sensor's messages (stamp_source: arrival would make it worse)",
-    "sensation_missing": "no sensation stamped after settling arrived within settle.sensation_timeout: check the "
-                         "sensor's topic and rate, and whether its clock runs behind the joint states'",
-    "invalid_reading": "the readings are unusable (NaN or out-of-range rays, wrong size or encoding): check "
-                       "sensation.size, or set sensation.invalid_rays",
-    "ground_truth_missing": "no ground-truth position stamped after settling: check ground_truth.topic",
-    "preempted": "a new command came before the arm settled: is another node commanding the arm?",
-    "moved": "the arm moved on before a sensation stamped during its rest arrived (segmentation: stillness): "
-             "rests must last longer than the sensor's period; check the sensor's rate, or lower settle.settle_time",
-}
-
-
-@dataclass
-class Sample:
-    """One command's outcome: the settled motor state and what was sensed there, or why not."""
-    index: int
-    target: np.ndarray
-    motor: Optional[np.ndarray] = None
-    sensation: Optional[np.ndarray] = None
-    ground_truth: Optional[np.ndarray] = None
-    settled_stamp_ns: Optional[int] = None
-    sensation_stamp_ns: Optional[int] = None
-    failure: Optional[str] = None
-    detail: str = ""                 # what was seen, for a failed sample
-
-    @property
-    def ok(self) -> bool:
-        return self.failure is None
-
-
-@dataclass
-class PairedTransition:
-    m_t: np.ndarray
-    s_t: np.ndarray
-    m_t1: np.ndarray
-    s_t1: np.ndarray
-    p_t: Optional[np.ndarray] = None
-    p_t1: Optional[np.ndarray] = None
-    index: int = 0                   # transition k: commands 2k and 2k+1
-
-
-class RawImage:
-    """A sensor_msgs/Image kept as its bytes (uint8) until it is paired: a 640x480 RGB frame is
-    0.9 MB here and 3.7 MB decoded, and most frames are never used."""
-
-    __slots__ = ("height", "width", "encoding", "step", "data", "is_bigendian", "resize")
-
-    def __init__(self, height: int, width: int, encoding: str, step: int, data, is_bigendian: int = 0,
-                 resize: Optional[tuple[int, int]] = None) -> None:
-        self.height, self.width, self.encoding, self.step = int(height), int(width), str(encoding), int(step)
-        self.data = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data
-        self.is_bigendian = int(is_bigendian)
-        self.resize = resize                 # (width, height), or None
-
-    @property
-    def nbytes(self) -> int:
-        return int(self.data.nbytes)
-
-    def decode(self) -> np.ndarray:
-        """The float32 RGB sensation in [0, 1], resized (area average) when asked; ValueError naming
-        the field when it cannot be."""
-        v = image_sensation(self.height, self.width, self.encoding, self.step, self.data, self.is_bigendian)
-        if self.resize is None or tuple(self.resize) == (self.width, self.height):
-            return v
-        return resize_image(v, self.height, self.width, self.resize)
-
-
-SensationValue = Union[np.ndarray, RawImage, None]
-
-
-@dataclass
-class _Stamped:
-    stamp_ns: int
-    values: SensationValue           # None: an invalid reading (its stamp still counts)
-    nbytes: int = 0
-
-
-class LatencyWatch:
-    """One stream's latency (arrival minus stamp): the minimum over the last 10 s of arrivals
-    (transport jitter and backlogs only add), and its drift from the first such minimum."""
-
-    def __init__(self, window_ns: int = LATENCY_WINDOW_NS) -> None:
-        self.window = int(window_ns)
-        self._q: collections.deque = collections.deque()   # (arrival, latency), latencies increasing
-        self._first: Optional[int] = None
-        self.baseline: Optional[int] = None
-
-    def add(self, arrival_ns: int, stamp_ns: int) -> None:
-        lat = arrival_ns - stamp_ns
-        q = self._q
-        while q and q[-1][1] >= lat:
-            q.pop()
-        q.append((arrival_ns, lat))
-        while q[0][0] < arrival_ns - self.window:
-            q.popleft()
-        if self._first is None:
-            self._first = arrival_ns
-        elif self.baseline is None and arrival_ns - self._first >= self.window:
-            self.baseline = q[0][1]
-
-    @property
-    def latency_ns(self) -> Optional[int]:
-        return self._q[0][1] if self._q else None
-
-    def drift_ns(self) -> Optional[int]:
-        if self.baseline is None or not self._q:
-            return None
-        return self._q[0][1] - self.baseline
-
-
-def clean_ranges(ranges: Sequence[float], range_max: float, no_return: Optional[float] = None,
-                 range_min: float = 0.0, policy: Optional[dict] = None) -> np.ndarray:
-    """LaserScan ranges as a sensation. +inf (no return, REP 117) becomes ``no_return`` (default the
-    scan's ``range_max``), -inf (too close) becomes 0. NaN, finite values below ``range_min`` and
-    above ``range_max`` follow ``policy`` (``sensation.invalid_rays``): ``reject`` leaves NaN (the
-    reading is invalid), ``zero``, ``no_return``, ``min`` (range_min) or ``keep``."""
-    pol = {**RAY_DEFAULTS, **(policy or {})}
-    r = np.asarray(ranges, dtype=np.float32).copy()
-    far_value = np.float32(range_max if no_return is None else no_return)
-    nan = np.isnan(r)
-    below = np.isfinite(r) & (r < np.float32(range_min)) if range_min > 0 else np.zeros(r.shape, bool)
-    above = np.isfinite(r) & (r > np.float32(range_max)) if range_max > 0 else np.zeros(r.shape, bool)
-    r[np.isposinf(r)] = far_value
-    r[np.isneginf(r)] = 0.0
-    for mask, action in ((nan, pol["nan"]), (below, pol["below_min"]), (above, pol["above_max"])):
-        if not mask.any() or action == "keep":
-            continue
-        r[mask] = {"reject": np.float32(np.nan), "zero": np.float32(0.0), "no_return": far_value,
-                   "min": np.float32(range_min)}[action]
-    return r
-
-
-def image_sensation(height: int, width: int, encoding: str, step: int, data,
-                    is_bigendian: int = 0) -> np.ndarray:
-    """A sensor_msgs/Image as a flat float32 RGB sensation in [0, 1] (rgb8, bgr8, mono8, 32FC3).
-
-    mono8 gives one value per pixel. Raises ValueError naming the field for anything else.
-    """
-    channels = {"rgb8": 3, "bgr8": 3, "mono8": 1, "32FC3": 3}
-    if encoding not in channels:
-        raise ValueError(f"encoding={encoding!r}: must be one of {', '.join(channels)}")
-    if height <= 0 or width <= 0:
-        raise ValueError(f"height x width={height}x{width}: must be positive")
-    item = 4 if encoding == "32FC3" else 1
-    row = width * channels[encoding] * item
-    if step < row:
-        raise ValueError(f"step={step}: a {encoding} row of width {width} needs {row} bytes")
-    raw = data if isinstance(data, np.ndarray) else np.frombuffer(bytes(data), dtype=np.uint8)
-    if raw.size != step * height:
-        raise ValueError(f"data={raw.size} bytes: expected step*height = {step * height}")
-    rows = raw.reshape(height, step)[:, :row]
-    if encoding == "32FC3":
-        v = np.ascontiguousarray(rows).view(">f4" if is_bigendian else "<f4").astype(np.float32).reshape(-1)
-    else:
-        v = rows.astype(np.float32).reshape(-1) / np.float32(255.0)
-        if encoding == "bgr8":
-            v = v.reshape(-1, 3)[:, ::-1].reshape(-1)
-    return np.ascontiguousarray(v, dtype=np.float32)
-
-
-def resize_image(values: np.ndarray, height: int, width: int, size: tuple[int, int]) -> np.ndarray:
-    """A flat image (channels last) resized to ``size`` = (width, height): each output pixel is the
-    mean of the input pixels whose centres fall in it (a box filter; nearest when enlarging)."""
-    out_w, out_h = int(size[0]), int(size[1])
-    img = values.reshape(height, width, -1)
-    rows = np.minimum((np.arange(height) * out_h) // height, out_h - 1)
-    cols = np.minimum((np.arange(width) * out_w) // width, out_w - 1)
-    if out_h > height or out_w > width:    # enlarging: nearest
-        ri = np.minimum((np.arange(out_h) * height) // out_h, height - 1)
-        ci = np.minimum((np.arange(out_w) * width) // out_w, width - 1)
-        return np.ascontiguousarray(img[ri][:, ci], dtype=np.float32).reshape(-1)
-    acc = np.zeros((out_h, width, img.shape[2]), np.float64)
-    np.add.at(acc, rows, img)
-    acc2 = np.zeros((out_h, out_w, img.shape[2]), np.float64)
-    np.add.at(acc2, (slice(None), cols), acc)
-    counts = np.bincount(rows, minlength=out_h)[:, None, None] * np.bincount(cols, minlength=out_w)[None, :, None]
-    return (acc2 / counts).astype(np.float32).reshape(-1)
-
-
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -331,9 +131,9 @@ class Pairer:
         self._pending: collections.deque = collections.deque()   # incomplete split messages: [stamp, missing]
         self._maps: dict = {}               # joint names as a driver sends them -> where ours are
         self._expired = 0                   # pending split messages the current one found hopeless
-        self._sens: collections.deque[_Stamped] = collections.deque()
+        self._sens: collections.deque[Stamped] = collections.deque()
         self._sens_bytes = 0
-        self._gt: collections.deque[_Stamped] = collections.deque(maxlen=SENSATION_BUFFER)
+        self._gt: collections.deque[Stamped] = collections.deque(maxlen=SENSATION_BUFFER)
         self._sens_stamp: Optional[int] = None
         self._gt_stamp: Optional[int] = None
         self._first_half: Optional[Sample] = None
@@ -706,7 +506,7 @@ class Pairer:
             self.rejected[reason] += 1
         if self._wanted(stamp):
             nbytes = v.nbytes if v is not None else 0
-            self._sens.append(_Stamped(stamp, v, nbytes))
+            self._sens.append(Stamped(stamp, v, nbytes))
             self._sens_bytes += nbytes
             while len(self._sens) > SENSATION_BUFFER or (self._sens_bytes > self.buffer_bytes and len(self._sens) > 1):
                 self._drop_first()
@@ -744,7 +544,7 @@ class Pairer:
             self.rejected[reason] += 1
             p = None
         if self._wanted(stamp):
-            self._gt.append(_Stamped(stamp, p))
+            self._gt.append(Stamped(stamp, p))
         self._try_complete()
         self.tick(self.now_ns)
         return reason
@@ -832,7 +632,7 @@ class Pairer:
             self._fail_waiting()
 
     # ------------------------------------------------------------------ completion
-    def _take(self, buf: collections.deque, stamp: int) -> Optional[_Stamped]:
+    def _take(self, buf: collections.deque, stamp: int) -> Optional[Stamped]:
         """The first reading stamped at or after ``stamp`` (never one used before: taken out, with
         everything before it)."""
         while buf and buf[0].stamp_ns < stamp:
@@ -957,24 +757,3 @@ class Pairer:
         self._out.append(PairedTransition(first.motor.astype(np.float32), first.sensation,
                                           s.motor.astype(np.float32), s.sensation,
                                           first.ground_truth, s.ground_truth, index=s.index // 2))
-
-
-class HeldOut:
-    """Visited states held out of training, with their true positions: the evaluator's probe set."""
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self.motor: list[np.ndarray] = []
-        self.position: list[np.ndarray] = []
-
-    @property
-    def full(self) -> bool:
-        return len(self.motor) >= self.size
-
-    def take(self, t) -> bool:
-        """Keep transition ``t``'s two states; True when it is held out (not trained on)."""
-        if self.full:
-            return False
-        self.motor += [t.m_t, t.m_t1]
-        self.position += [t.p_t, t.p_t1]
-        return True

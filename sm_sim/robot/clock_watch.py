@@ -1,0 +1,42 @@
+"""Each stream's latency (arrival minus stamp), watched: a clock offset persists, a backlog (a
+starved process reading a reliable stream late) passes, so the minimum over a 10 s window sees
+through a backlog of a few seconds; its drift from the first such minimum means a stepping clock."""
+from __future__ import annotations
+
+import collections
+from typing import Optional
+
+LATENCY_WINDOW_NS = 10_000_000_000
+
+
+class LatencyWatch:
+    """One stream's latency (arrival minus stamp): the minimum over the last 10 s of arrivals
+    (transport jitter and backlogs only add), and its drift from the first such minimum."""
+
+    def __init__(self, window_ns: int = LATENCY_WINDOW_NS) -> None:
+        self.window = int(window_ns)
+        self._q: collections.deque = collections.deque()   # (arrival, latency), latencies increasing
+        self._first: Optional[int] = None
+        self.baseline: Optional[int] = None
+
+    def add(self, arrival_ns: int, stamp_ns: int) -> None:
+        lat = arrival_ns - stamp_ns
+        q = self._q
+        while q and q[-1][1] >= lat:
+            q.pop()
+        q.append((arrival_ns, lat))
+        while q[0][0] < arrival_ns - self.window:
+            q.popleft()
+        if self._first is None:
+            self._first = arrival_ns
+        elif self.baseline is None and arrival_ns - self._first >= self.window:
+            self.baseline = q[0][1]
+
+    @property
+    def latency_ns(self) -> Optional[int]:
+        return self._q[0][1] if self._q else None
+
+    def drift_ns(self) -> Optional[int]:
+        if self.baseline is None or not self._q:
+            return None
+        return self._q[0][1] - self.baseline
