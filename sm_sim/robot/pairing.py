@@ -56,6 +56,8 @@ import numpy as np
 
 from .clock_watch import LatencyWatch
 from .config import RobotConfig
+from .joint_merge import JointMerger
+from .reading_buffer import ReadingBuffer
 from .failures import FIXES, MESSAGE_REJECTS, SAMPLE_FAILURES  # noqa: F401 - the pairer's words, re-exported
 from .readings import (HeldOut, PairedTransition, RawImage, Sample, SensationValue, Stamped,  # noqa: F401
                        clean_ranges, image_sensation, resize_image)  # re-exported: the bridge's imports
@@ -125,15 +127,9 @@ class Pairer:
         self._last_issue: Optional[str] = None   # a rejection seen while moving (names a timeout)
         self._wait_issue: Optional[str] = None   # one seen while waiting for a sensation
         self._closest: Optional[tuple[float, np.ndarray, Optional[np.ndarray]]] = None
-        self._jstamp = np.full(n, -1, dtype=np.int64)   # per joint: stamp, position, velocity
-        self._jpos = np.zeros(n)
-        self._jvel = np.full(n, np.nan)
-        self._pending: collections.deque = collections.deque()   # incomplete split messages: [stamp, missing]
-        self._maps: dict = {}               # joint names as a driver sends them -> where ours are
-        self._expired = 0                   # pending split messages the current one found hopeless
-        self._sens: collections.deque[Stamped] = collections.deque()
-        self._sens_bytes = 0
-        self._gt: collections.deque[Stamped] = collections.deque(maxlen=SENSATION_BUFFER)
+        self._joints = JointMerger(self.names, self.bound_ns, config.joint_stamp_source == "header")
+        self._sens = ReadingBuffer(SENSATION_BUFFER, self.buffer_bytes)
+        self._gt = ReadingBuffer(SENSATION_BUFFER)
         self._sens_stamp: Optional[int] = None
         self._gt_stamp: Optional[int] = None
         self._first_half: Optional[Sample] = None
@@ -164,7 +160,7 @@ class Pairer:
 
     @property
     def buffered_bytes(self) -> int:
-        return self._sens_bytes
+        return self._sens.bytes
 
     def counters(self) -> dict[str, int]:
         out = {"commands": self.commands, "rests": self.rests, "samples_done": self.samples_done, "samples_ok": self.samples_ok,
@@ -172,7 +168,7 @@ class Pairer:
                "joint_states": self.joint_states, "foreign_joint_states": self.foreign_joint_states,
                "sensations": self.sensations,
                "rejected_messages": sum(self.rejected.values()), "consecutive_failures": self.consecutive_failures,
-               "dropped_sensations": self.dropped_sensations, "buffered_sensation_bytes": self._sens_bytes}
+               "dropped_sensations": self.dropped_sensations, "buffered_sensation_bytes": self._sens.bytes}
         out.update({f"failed.{k}": self.failures[k] for k in SAMPLE_FAILURES})
         out.update({f"discarded.{k}": self.discards[k] for k in SAMPLE_FAILURES})
         out.update({f"rejected.{k}": self.rejected[k] for k in MESSAGE_REJECTS})
@@ -241,7 +237,6 @@ class Pairer:
         self._not_before = 0
         # whatever arrived before the command cannot be this command's sensation
         self._sens.clear()
-        self._sens_bytes = 0
         self._gt.clear()
 
     def joint_state(self, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float],
@@ -251,77 +246,27 @@ class Pairer:
         self._clock(arrival_ns)
         self.joint_states += 1
         stamp = self.now_ns if self.cfg.joint_stamp_source == "arrival" else int(stamp_ns)
-        self._expired = 0
-        reason = self._joint_state(names, positions, velocities, stamp, int(stamp_ns))
+        merged = self._joints.add(names, positions, velocities, stamp, int(stamp_ns))
+        if merged.accepted:
+            self.latency["joint_states"].add(self.now_ns, stamp)
+            self._check_drift("joint_states")
+        if self._joints.expired:         # older split messages that were never completed
+            self.rejected["joint_missing"] += self._joints.expired
+            if self._phase == "moving":
+                self._last_issue = "joint_missing"
+        reason = merged.reason
+        if merged.foreign:
+            self.foreign_joint_states += 1
         if reason is not None:
             self.rejected[reason] += 1
             if self._phase == "moving" and reason in ("joint_missing", "invalid_joint_state", "zero_stamp"):
                 self._last_issue = reason
-        elif self._expired:
-            reason = "joint_missing"     # an older split message that was never completed
+        elif self._joints.expired:
+            reason = "joint_missing"
+        if merged.positions is not None:
+            self._observe(stamp, merged.positions, merged.velocities)
         self.tick(self.now_ns)
         return reason
-
-    def _expire_pending(self, stamp: int, present: frozenset) -> None:
-        """Split messages: complete the pending ones this message fills in, count the hopeless."""
-        keep = collections.deque()
-        for item in self._pending:
-            if stamp - item[0] > self.bound_ns:
-                self.rejected["joint_missing"] += 1
-                self._expired += 1
-                if self._phase == "moving":
-                    self._last_issue = "joint_missing"
-                continue
-            item[1] -= present
-            if item[1]:
-                keep.append(item)
-        self._pending = keep
-
-    def _joint_map(self, names: Sequence[str]) -> tuple:
-        """(configured joints present, their places in the message, their names): drivers send the
-        same names every time, so the lookup is made once per distinct list."""
-        key = tuple(names)
-        hit = self._maps.get(key)
-        if hit is None:
-            index = {nm: i for i, nm in enumerate(key)}
-            present = np.array([j for j, nm in enumerate(self.names) if nm in index], dtype=np.intp)
-            src = np.array([index[self.names[j]] for j in present], dtype=np.intp)
-            hit = (present, src, frozenset(self.names[j] for j in present), len(key))
-            if len(self._maps) < 64:      # a bounded cache: a driver that renames joints each time still works
-                self._maps[key] = hit
-        return hit
-
-    def _joint_state(self, names: Sequence[str], positions, velocities, stamp: int,
-                     header_stamp: int) -> Optional[str]:
-        pos_all = np.asarray(positions, dtype=np.float64).reshape(-1)
-        present, src, present_names, n_names = self._joint_map(names)
-        if n_names != pos_all.size:
-            return "invalid_joint_state"
-        if header_stamp == 0 and self.cfg.joint_stamp_source == "header":
-            return "zero_stamp"
-        if not present.size:
-            self.foreign_joint_states += 1   # another device's JointState (a gripper's): not ours, not a fault
-            return None
-        pos = pos_all[src]
-        if not np.isfinite(pos).all():
-            return "invalid_joint_state"
-        if (self._jstamp[present] > stamp).any():
-            return "stamp_backwards"
-        vel_all = np.asarray(velocities, dtype=np.float64).reshape(-1)
-        vel = vel_all[src] if vel_all.size == pos_all.size else np.full(present.size, np.nan)
-        self.latency["joint_states"].add(self.now_ns, stamp)
-        self._check_drift("joint_states")
-        if self._pending:
-            self._expire_pending(stamp, present_names)
-        self._jstamp[present] = stamp
-        self._jpos[present] = pos
-        self._jvel[present] = vel                  # non-finite: no velocity for that joint
-        if np.any(stamp - self._jstamp > self.bound_ns):   # never seen (-1) or too old: not complete yet
-            missing = {self.names[j] for j in np.flatnonzero(stamp - self._jstamp > self.bound_ns)}
-            self._pending.append([stamp, missing])
-            return None
-        self._observe(stamp, self._jpos.copy(), self._jvel.copy())
-        return None
 
     def _observe(self, stamp: int, pos: np.ndarray, vel: np.ndarray) -> None:
         self.pose = pos
@@ -339,10 +284,7 @@ class Pairer:
         if ratio > 1.0:
             self._win.clear()
             self._not_before = stamp
-            while self._sens and self._sens[0].stamp_ns < stamp:   # taken on the way: never this sample's
-                self._drop_first()
-            while self._gt and self._gt[0].stamp_ns < stamp:
-                self._gt.popleft()
+            self._prune(stamp)             # taken on the way: never this sample's
             self._note(ratio, err, None)
             return
         win = self._win
@@ -413,10 +355,8 @@ class Pairer:
 
     def _prune(self, stamp: int) -> None:
         """Drop the buffered readings stamped before ``stamp``: no sample can take them."""
-        while self._sens and self._sens[0].stamp_ns < stamp:
-            self._drop_first()
-        while self._gt and self._gt[0].stamp_ns < stamp:
-            self._gt.popleft()
+        self._sens.drop_before(stamp)
+        self._gt.drop_before(stamp)
 
     def _in_rest(self, stamp: int) -> Optional[bool]:
         """segmentation: stillness: was the arm still in the waiting sample's rest at ``stamp``?
@@ -463,15 +403,9 @@ class Pairer:
         self._settled_arrival = self.now_ns
         self._win.clear()
         # a sensation stamped before settling is never this sample's: drop it now
-        while self._sens and self._sens[0].stamp_ns < stamp:
-            self._drop_first()
-        while self._gt and self._gt[0].stamp_ns < stamp:
-            self._gt.popleft()
+        self._sens.drop_before(stamp)
+        self._gt.drop_before(stamp)
         self._try_complete()
-
-    def _drop_first(self) -> None:
-        item = self._sens.popleft()
-        self._sens_bytes -= item.nbytes
 
     def sensation(self, values: SensationValue, stamp_ns: int, arrival_ns: int) -> Optional[str]:
         """One sensation: float32 values, a :class:`RawImage` (decoded when paired), or None when it
@@ -505,12 +439,7 @@ class Pairer:
             reason = "invalid_reading"
             self.rejected[reason] += 1
         if self._wanted(stamp):
-            nbytes = v.nbytes if v is not None else 0
-            self._sens.append(Stamped(stamp, v, nbytes))
-            self._sens_bytes += nbytes
-            while len(self._sens) > SENSATION_BUFFER or (self._sens_bytes > self.buffer_bytes and len(self._sens) > 1):
-                self._drop_first()
-                self.dropped_sensations += 1
+            self.dropped_sensations += self._sens.append(Stamped(stamp, v, v.nbytes if v is not None else 0))
         self._try_complete()
         self.tick(self.now_ns)
         return reason
@@ -623,31 +552,13 @@ class Pairer:
 
     def end(self) -> None:
         """End of input (shutdown, end of a bag): a sample still in progress fails as a timeout."""
-        for _ in self._pending:
-            self.rejected["joint_missing"] += 1
-        self._pending.clear()
+        self.rejected["joint_missing"] += self._joints.end()
         if self._phase == "moving":
             self._fail(self._last_issue or "timeout", self._moving_detail())
         elif self._phase == "waiting":
             self._fail_waiting()
 
     # ------------------------------------------------------------------ completion
-    def _take(self, buf: collections.deque, stamp: int) -> Optional[Stamped]:
-        """The first reading stamped at or after ``stamp`` (never one used before: taken out, with
-        everything before it)."""
-        while buf and buf[0].stamp_ns < stamp:
-            if buf is self._sens:
-                self._drop_first()
-            else:
-                buf.popleft()
-        if not buf:
-            return None
-        if buf is self._sens:
-            item = buf[0]
-            self._drop_first()
-            return item
-        return buf.popleft()
-
     def _try_complete(self) -> None:
         if self._phase != "waiting":
             return
@@ -661,7 +572,7 @@ class Pairer:
                 return
             if self.stillness and not self._rest_holds(self._sens, s.settled_stamp_ns, "sensation"):
                 return
-            hit = self._take(self._sens, s.settled_stamp_ns)
+            hit = self._sens.take(s.settled_stamp_ns)
             if hit is None:
                 return
             values = hit.values
@@ -690,7 +601,7 @@ class Pairer:
                 return
             if self.stillness and not self._rest_holds(self._gt, s.settled_stamp_ns, "ground truth"):
                 return
-            hit = self._take(self._gt, s.settled_stamp_ns)
+            hit = self._gt.take(s.settled_stamp_ns)
             if hit is None:
                 return
             if hit.values is None:
@@ -702,19 +613,15 @@ class Pairer:
         self.recent_failures.clear()
         self._finish()
 
-    def _rest_holds(self, buf: collections.deque, stamp: int, what: str) -> bool:
+    def _rest_holds(self, buf: ReadingBuffer, stamp: int, what: str) -> bool:
         """segmentation: stillness: is the first reading stamped at or after ``stamp`` one taken
         during the rest? False while that is not known yet, or after failing the sample as moved."""
-        while buf and buf[0].stamp_ns < stamp:
-            if buf is self._sens:
-                self._drop_first()
-            else:
-                buf.popleft()
-        if not buf:
+        first = buf.first_from(stamp)
+        if first is None:
             return False
-        inside = self._in_rest(buf[0].stamp_ns)
+        inside = self._in_rest(first.stamp_ns)
         if inside is False:
-            self._fail("moved", f"the first {what} after the rest began is stamped {buf[0].stamp_ns}, after the arm "
+            self._fail("moved", f"the first {what} after the rest began is stamped {first.stamp_ns}, after the arm "
                                 f"left the rest (stamp {self._rest_end})")
         return bool(inside)
 
@@ -734,14 +641,12 @@ class Pairer:
             self._rest_end = None
             if self._resting:
                 self._sens.clear()
-                self._sens_bytes = 0
                 self._gt.clear()
             else:
                 self._prune(self._not_before)
         else:
             self._win.clear()
             self._sens.clear()
-            self._sens_bytes = 0
             self._gt.clear()
         self.finished.append(s)
         if s.index % 2 == 0:
