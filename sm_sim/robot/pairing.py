@@ -58,16 +58,13 @@ from .clock_watch import LatencyWatch
 from .config import RobotConfig
 from .joint_merge import JointMerger
 from .reading_buffer import ReadingBuffer
+from .segmentation import CommandSegmentation, HoldWindow, StillnessSegmentation, wrap
 from .failures import FIXES, MESSAGE_REJECTS, SAMPLE_FAILURES  # noqa: F401 - the pairer's words, re-exported
 from .readings import (HeldOut, PairedTransition, RawImage, Sample, SensationValue, Stamped,  # noqa: F401
                        clean_ranges, image_sensation, resize_image)  # re-exported: the bridge's imports
 
 SENSATION_BUFFER = 512
 FINISHED_KEPT = 64          # finished samples kept for the bridge's log until it takes them
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 class Pairer:
     """State machine: command -> moving -> settled -> sensed (-> ground truth) -> sample; two samples -> transition."""
 
@@ -96,7 +93,6 @@ class Pairer:
         self.gt_dims = config.ground_truth.dims if config.ground_truth else 0
         self.gt_arrival = bool(config.ground_truth and config.ground_truth.stamp_source == "arrival")
         self.now_ns = 0
-        self.stillness = config.segmentation == "stillness"
         self.commands = 0                  # commands received (ignored with segmentation: stillness)
         self.rests = 0                     # rests detected (segmentation: stillness): one sample each
         self.samples_ok = 0
@@ -122,7 +118,7 @@ class Pairer:
         self._phase = "idle"               # idle | moving | waiting
         self._command_arrival = 0
         self._settled_arrival = 0
-        self._win: collections.deque = collections.deque()   # hold window: (stamp, error, velocity)
+        self._win = HoldWindow(self.settle_ns)
         self._not_before = 0               # stamp of the last joint state outside the hold
         self._last_issue: Optional[str] = None   # a rejection seen while moving (names a timeout)
         self._wait_issue: Optional[str] = None   # one seen while waiting for a sensation
@@ -137,12 +133,10 @@ class Pairer:
         # samples finished since the reader last cleared it (for logging); bounded, so a reader that
         # never clears it (the offline pairing) does not keep every sample's sensation alive
         self.finished: collections.deque[Sample] = collections.deque(maxlen=FINISHED_KEPT)
-        # segmentation: stillness: the rest tracker (runs beside the sample that waits for its sensation)
-        self._anchor: Optional[np.ndarray] = None    # the pose the hold window is measured from
-        self._resting = False              # the current hold was taken as a rest, and the arm is still there
-        self._rest_pose: Optional[np.ndarray] = None
-        self._rest_seen = 0                # stamp of the latest joint state still in the rest
-        self._rest_end: Optional[int] = None   # stamp of the first joint state after the rest (None: still resting)
+        # one segmentation cuts the joint states into samples (the rest tracker runs beside the
+        # sample that waits for its sensation)
+        self.segmentation = (StillnessSegmentation(self) if config.segmentation == "stillness"
+                             else CommandSegmentation(self))
 
     # ------------------------------------------------------------------ counters
     @property
@@ -219,25 +213,7 @@ class Pairer:
         if t.size != len(self.names) or not np.all(np.isfinite(t)):
             raise ValueError(f"command={t.tolist()}: expected {len(self.names)} finite joint positions")
         self._clock(arrival_ns)
-        if self.stillness:
-            self.commands += 1
-            return
-        if self._phase != "idle":
-            self._fail("preempted", "a new command arrived before this one " + (
-                "settled; " + self._moving_detail() if self._phase == "moving" else
-                f"got its {'sensation' if self._sample.sensation is None else 'ground truth'}"))
-        self._sample = Sample(index=self.commands, target=t)
-        self.commands += 1
-        self._phase = "moving"
-        self._command_arrival = self.now_ns
-        self._scaled_ns, self._scaling_min = 0.0, self.scaling
-        self._win.clear()
-        self._last_issue = self._wait_issue = None
-        self._closest = None
-        self._not_before = 0
-        # whatever arrived before the command cannot be this command's sensation
-        self._sens.clear()
-        self._gt.clear()
+        self.segmentation.command(t)
 
     def joint_state(self, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float],
                     stamp_ns: int, arrival_ns: int) -> Optional[str]:
@@ -274,138 +250,24 @@ class Pairer:
         diff = (pos - prev[1]) / ((stamp - prev[0]) * 1e-9) if prev is not None and stamp > prev[0] else np.zeros_like(pos)
         self.velocity = np.where(np.isfinite(vel), vel, diff)
         self._last_obs = (stamp, pos)
-        if self.stillness:
-            self._observe_still(stamp, pos, vel)
-            return
-        if self._phase != "moving":
-            return
-        err = self._error(pos, self._sample.target)
-        ratio = float(np.max(np.abs(err) / self.tol))
-        if ratio > 1.0:
-            self._win.clear()
-            self._not_before = stamp
-            self._prune(stamp)             # taken on the way: never this sample's
-            self._note(ratio, err, None)
-            return
-        win = self._win
-        win.append((stamp, err, vel))
-        while len(win) > 2 and win[-1][0] - win[1][0] >= self.settle_ns:
-            win.popleft()
-        if win[-1][0] - win[0][0] < self.settle_ns:
-            return
-        speed = self._window_speed()
-        if speed is not None and bool(np.all(speed <= self.vthr)):
-            self._settle(stamp)
-            return
-        self._note(ratio, err, speed)
+        self.segmentation.observe(stamp, pos, vel)
 
     def _error(self, pos: np.ndarray, ref: np.ndarray) -> np.ndarray:
         err = pos - ref
         if self.continuous.any():
-            err = np.where(self.continuous, _wrap(err), err)
+            err = np.where(self.continuous, wrap(err), err)
         return err
-
-    def _observe_still(self, stamp: int, pos: np.ndarray, vel: np.ndarray) -> None:
-        """segmentation: stillness: find the rests in the joint states (the same hold test as a
-        command's settling, with the hold's first pose in place of the target)."""
-        if self._resting:
-            if np.all(np.abs(self._error(pos, self._rest_pose)) <= self.tol):
-                self._rest_seen = stamp
-                self._try_complete()        # a sensation waiting for this confirmation
-                return
-            self._resting = False           # it left the rest: a sensation from now on is not the rest's
-            if self._phase == "waiting":
-                self._rest_end = stamp
-            self._anchor = None
-        if self._anchor is None or np.any(np.abs(self._error(pos, self._anchor)) > self.tol):
-            self._anchor = pos.copy()
-            self._win.clear()
-            self._not_before = stamp
-            if self._phase != "waiting":
-                self._prune(stamp)
-            else:
-                self._try_complete()
-                if self._phase != "waiting":
-                    self._prune(stamp)
-        win = self._win
-        win.append((stamp, self._error(pos, self._anchor), vel))
-        while len(win) > 2 and win[-1][0] - win[1][0] >= self.settle_ns:
-            win.popleft()
-        if win[-1][0] - win[0][0] < self.settle_ns:
-            return
-        speed = self._window_speed()
-        if speed is None or not bool(np.all(speed <= self.vthr)):
-            return
-        # a rest: one sample; the one before it (whose rest has ended) gets no more time
-        if self._phase == "waiting":
-            self._fail("moved", f"the arm left its rest (stamp {self._rest_end}) and came to rest again before a "
-                                f"sensation stamped during the rest arrived")
-        motor = self._anchor + np.mean(np.stack([w[1] for w in win]), axis=0)
-        if self.continuous.any():
-            motor = np.where(self.continuous, _wrap(motor), motor)
-        self._sample = Sample(index=self.rests, target=motor.copy(), motor=motor, settled_stamp_ns=stamp)
-        self.rests += 1
-        self._resting, self._rest_pose, self._rest_seen, self._rest_end = True, motor, stamp, None
-        self._win.clear()
-        self._phase = "waiting"
-        self._settled_arrival = self.now_ns
-        self._wait_issue = None
-        self._prune(stamp)
-        self._try_complete()
 
     def _prune(self, stamp: int) -> None:
         """Drop the buffered readings stamped before ``stamp``: no sample can take them."""
         self._sens.drop_before(stamp)
         self._gt.drop_before(stamp)
 
-    def _in_rest(self, stamp: int) -> Optional[bool]:
-        """segmentation: stillness: was the arm still in the waiting sample's rest at ``stamp``?
-        None: not known yet (no joint state that late)."""
-        if stamp <= self._rest_seen:       # a joint state this late or later was still in the rest
-            return True
-        return None if self._rest_end is None else False
-
     def _note(self, ratio: float, err: np.ndarray, speed: Optional[np.ndarray]) -> None:
         """Keep the closest the arm came to settling, to name it when the sample times out."""
         key = (ratio if ratio > 1.0 else 0.0, float(np.max(speed / self.vthr)) if speed is not None else math.inf)
         if self._closest is None or key < self._closest[0]:
             self._closest = (key, err, speed)
-
-    def _window_speed(self) -> Optional[np.ndarray]:
-        """Per joint |velocity| over the hold window: the mean reported velocity, or where the
-        latest sample reports none, the least-squares slope of the positions (None: not known yet)."""
-        win = self._win
-        vel = np.stack([w[2] for w in win])
-        ok = np.isfinite(vel)
-        count = ok.sum(axis=0)
-        speed = np.abs(np.where(ok, vel, 0.0).sum(axis=0) / np.maximum(count, 1))
-        need = ~np.isfinite(vel[-1])
-        if need.any():
-            if len(win) < 2:
-                return None
-            t = np.array([w[0] for w in win], dtype=np.float64) * 1e-9
-            t -= t.mean()
-            denom = float(np.dot(t, t))
-            if denom <= 0:
-                return None
-            e = np.stack([w[1] for w in win])[:, need]
-            speed[need] = np.abs(t @ (e - e.mean(axis=0)) / denom)
-        return speed
-
-    def _settle(self, stamp: int) -> None:
-        s = self._sample
-        s.settled_stamp_ns = stamp
-        if self.cfg.motor_state == "command":
-            s.motor = s.target.copy()
-        else:
-            s.motor = s.target + np.mean(np.stack([w[1] for w in self._win]), axis=0)
-        self._phase = "waiting"
-        self._settled_arrival = self.now_ns
-        self._win.clear()
-        # a sensation stamped before settling is never this sample's: drop it now
-        self._sens.drop_before(stamp)
-        self._gt.drop_before(stamp)
-        self._try_complete()
 
     def sensation(self, values: SensationValue, stamp_ns: int, arrival_ns: int) -> Optional[str]:
         """One sensation: float32 values, a :class:`RawImage` (decoded when paired), or None when it
@@ -450,9 +312,7 @@ class Pairer:
             return stamp >= self._not_before
         if self._phase == "waiting":
             return stamp >= self._sample.settled_stamp_ns
-        if self.stillness:                 # looking for the next rest
-            return not self._resting and stamp >= self._not_before
-        return False
+        return self.segmentation.wanted_idle(stamp)
 
     def ground_truth(self, point: Optional[Sequence[float]], stamp_ns: int, arrival_ns: int) -> Optional[str]:
         """The sensor's true position (for evaluation only), paired like a sensation."""
@@ -570,7 +430,7 @@ class Pairer:
             if reason:
                 self._fail(reason, detail)
                 return
-            if self.stillness and not self._rest_holds(self._sens, s.settled_stamp_ns, "sensation"):
+            if not self.segmentation.reading_ok(self._sens, s.settled_stamp_ns, "sensation"):
                 return
             hit = self._sens.take(s.settled_stamp_ns)
             if hit is None:
@@ -599,7 +459,7 @@ class Pairer:
             if reason:
                 self._fail(reason, detail)
                 return
-            if self.stillness and not self._rest_holds(self._gt, s.settled_stamp_ns, "ground truth"):
+            if not self.segmentation.reading_ok(self._gt, s.settled_stamp_ns, "ground truth"):
                 return
             hit = self._gt.take(s.settled_stamp_ns)
             if hit is None:
@@ -613,18 +473,6 @@ class Pairer:
         self.recent_failures.clear()
         self._finish()
 
-    def _rest_holds(self, buf: ReadingBuffer, stamp: int, what: str) -> bool:
-        """segmentation: stillness: is the first reading stamped at or after ``stamp`` one taken
-        during the rest? False while that is not known yet, or after failing the sample as moved."""
-        first = buf.first_from(stamp)
-        if first is None:
-            return False
-        inside = self._in_rest(first.stamp_ns)
-        if inside is False:
-            self._fail("moved", f"the first {what} after the rest began is stamped {first.stamp_ns}, after the arm "
-                                f"left the rest (stamp {self._rest_end})")
-        return bool(inside)
-
     def _fail(self, reason: str, detail: str = "") -> None:
         self._sample.failure = reason
         self._sample.detail = detail
@@ -637,17 +485,7 @@ class Pairer:
     def _finish(self) -> None:
         s, self._sample = self._sample, None
         self._phase = "idle"
-        if self.stillness:       # the rest tracker goes on: keep what the next rest may take
-            self._rest_end = None
-            if self._resting:
-                self._sens.clear()
-                self._gt.clear()
-            else:
-                self._prune(self._not_before)
-        else:
-            self._win.clear()
-            self._sens.clear()
-            self._gt.clear()
+        self.segmentation.finished()
         self.finished.append(s)
         if s.index % 2 == 0:
             self._first_half = s
