@@ -220,23 +220,60 @@ def _positive_vector(path: str, value: Any, n: int) -> np.ndarray:
     return v
 
 
+SECTIONS = {
+    "": {"name", "joints", "command", "joint_states", "sensation", "settle", "ground_truth", "probe",
+         "transitions_per_message", "transitions_max_bytes", "motor_state", "segmentation", "clock", "safety"},
+    "joints": {"names", "low", "high", "max_velocity", "max_acceleration", "continuous"},
+    "command": {"topic", "type", "time_from_start", "max_step", "stream_rate"},
+    "joint_states": {"topic", "stamp_source", "stamp_bound"},
+    "sensation": {"topic", "type", "size", "no_return", "stamp_source", "latency", "invalid_rays", "buffer_mb",
+                  "resize", "max_latency"},
+    "safety": {"program_running", "speed_scaling", "speed_scaling_unit"},
+    "settle": {"position_tolerance", "velocity_threshold", "settle_time", "timeout", "sensation_timeout",
+               "silent_warning"},
+    "ground_truth": {"topic", "dims", "held_out", "stamp_source"},
+    "clock": {"max_skew", "latency_drift"},
+}
+
+
 def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfig:
-    """Validate a parsed robot config (see README, "Connect your arm")."""
+    """Validate a parsed robot config (see README, "Connect your arm"): every section read by its
+    own function, each value checked where it is read (RobotConfigError names the key and value)."""
     if not isinstance(d, Mapping):
         raise RobotConfigError("robot config", type(d).__name__, "expected a YAML mapping")
-    _known(d, "", {"name", "joints", "command", "joint_states", "sensation", "settle", "ground_truth", "probe",
-                   "transitions_per_message", "transitions_max_bytes", "motor_state", "segmentation", "clock",
-                   "safety"})
-    _known(d.get("joints"), "joints", {"names", "low", "high", "max_velocity", "max_acceleration", "continuous"})
-    _known(d.get("command"), "command", {"topic", "type", "time_from_start", "max_step", "stream_rate"})
-    _known(d.get("joint_states"), "joint_states", {"topic", "stamp_source", "stamp_bound"})
-    _known(d.get("sensation"), "sensation", {"topic", "type", "size", "no_return", "stamp_source", "latency",
-                                             "invalid_rays", "buffer_mb", "resize", "max_latency"})
-    _known(d.get("safety"), "safety", {"program_running", "speed_scaling", "speed_scaling_unit"})
-    _known(d.get("settle"), "settle", {"position_tolerance", "velocity_threshold", "settle_time", "timeout",
-                                       "sensation_timeout", "silent_warning"})
-    _known(d.get("ground_truth"), "ground_truth", {"topic", "dims", "held_out", "stamp_source"})
-    _known(d.get("clock"), "clock", {"max_skew", "latency_drift"})
+    for section, keys in SECTIONS.items():
+        _known(d if not section else d.get(section), section, keys)
+    segmentation = _choice("segmentation", d.get("segmentation", "command"), SEGMENTATIONS)
+    still = segmentation == "stillness"
+    motor_state = _choice("motor_state", d.get("motor_state", "measured" if still else "command"), MOTOR_STATES)
+    if still and motor_state != "measured":
+        raise RobotConfigError("motor_state", motor_state, "must be measured with segmentation: stillness (no "
+                               "command is read: the motor state is the measured rest pose)")
+    joints = _joints(d, still)
+    n = len(joints["joint_names"])
+    clock, probe = d.get("clock") or {}, _get(d, "probe", "", {})
+    cfg = RobotConfig(
+        name=str(_get(d, "name", "", "robot")), **joints, **_command(d, n, still), **_safety(d),
+        **_joint_states(d), **_sensation(d), **_settle(d, n), ground_truth=_ground_truth(d),
+        motor_state=motor_state, segmentation=segmentation,
+        probe_per_joint=_int("probe.per_joint", _get(probe, "per_joint", "probe", 8)),
+        transitions_per_message=_int("transitions_per_message", d.get("transitions_per_message", 100)),
+        source=source, raw=dict(d),
+        max_skew=_number("clock.max_skew", clock.get("max_skew", 0.25), positive=True),
+        latency_drift=_number("clock.latency_drift", clock.get("latency_drift", 0.1), positive=True),
+        transitions_max_bytes=_int("transitions_max_bytes", d.get("transitions_max_bytes", 8 << 20), 1024))
+    longest, j = cfg.longest_move()
+    if not still and cfg.settle_timeout < longest + cfg.settle_time:
+        raise RobotConfigError(
+            "settle.timeout", cfg.settle_timeout,
+            f"is shorter than the longest move ({longest:.3g} s for {cfg.joint_names[j]} at joints.max_velocity / "
+            f"max_acceleration, over {'command.max_step' if cfg.max_step is not None else 'its whole box'}) plus "
+            f"settle.settle_time {cfg.settle_time:g} s: every long move would time out and the next command would "
+            f"interrupt the arm; raise settle.timeout (2x the move is a safe margin) or set command.max_step")
+    return cfg
+
+
+def _joints(d: Mapping[str, Any], still: bool) -> dict[str, Any]:
     joints = _get(d, "joints", "")
     names = _get(joints, "names", "joints")
     if (not isinstance(names, list) or not names or not all(isinstance(n, str) and n for n in names)
@@ -248,34 +285,25 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
     for i in range(n):
         if not low[i] < high[i]:
             raise RobotConfigError(f"joints.high[{i}]", float(high[i]), f"must exceed joints.low[{i}]={low[i]}")
-    segmentation = _choice("segmentation", d.get("segmentation", "command"), SEGMENTATIONS)
-    still = segmentation == "stillness"
-    motor_state = _choice("motor_state", d.get("motor_state", "measured" if still else "command"), MOTOR_STATES)
-    if still and motor_state != "measured":
-        raise RobotConfigError("motor_state", motor_state, "must be measured with segmentation: stillness (no "
-                               "command is read: the motor state is the measured rest pose)")
     if "max_velocity" not in joints and not still:
         raise RobotConfigError("joints.max_velocity", None, "is required: the fastest each joint may move (rad/s, "
                                "one number or one per joint); start at 10-20 % of the arm's datasheet limits")
-    max_velocity = None
-    if joints.get("max_velocity") is not None:
-        max_velocity = _positive_vector("joints.max_velocity", joints["max_velocity"], n)
-    max_acceleration = None
-    if joints.get("max_acceleration") is not None:
-        max_acceleration = _positive_vector("joints.max_acceleration", joints["max_acceleration"], n)
+    limits = {k: (_positive_vector(f"joints.{k}", joints[k], n) if joints.get(k) is not None else None)
+              for k in ("max_velocity", "max_acceleration")}
     cont = joints.get("continuous", [])
     if not isinstance(cont, list) or not all(isinstance(c, str) for c in cont):
         raise RobotConfigError("joints.continuous", cont, "must be a list of joint names (joints without limits)")
     for c in cont:
         if c not in names:
             raise RobotConfigError("joints.continuous", c, f"is not in joints.names {names}")
-    continuous = tuple(nm in cont for nm in names)
+    return {"joint_names": tuple(names), "low": low, "high": high, **limits,
+            "continuous": tuple(nm in cont for nm in names)}
+
+
+def _command(d: Mapping[str, Any], n: int, still: bool) -> dict[str, Any]:
     # with segmentation: stillness nothing is commanded and no command is read: the section is optional
     cmd = _get(d, "command", "", {"topic": ""} if still else ...)
     command_type = _choice("command.type", _get(cmd, "type", "command", "trajectory"), tuple(COMMAND_TYPES))
-    time_from_start = _number("command.time_from_start", _get(cmd, "time_from_start", "command", 1.0), nonneg=True)
-    command_topic = (_topic("command.topic", _get(cmd, "topic", "command")) if not still or cmd.get("topic")
-                     else "")
     max_step = None
     if cmd.get("max_step") is not None:
         max_step = _positive_vector("command.max_step", cmd["max_step"], n)
@@ -285,91 +313,95 @@ def robot_config_from_dict(d: Mapping[str, Any], source: str = "") -> RobotConfi
     if command_type == "forward" and not 10.0 <= stream_rate <= 1000.0:
         raise RobotConfigError("command.stream_rate", stream_rate, "must be within 10..1000 Hz (setpoints per second "
                                "for a forward controller; 100-500 is what ros2_control arms run at)")
+    return {"command_topic": (_topic("command.topic", _get(cmd, "topic", "command")) if not still or cmd.get("topic")
+                              else ""),
+            "command_type": command_type, "max_step": max_step, "stream_rate": stream_rate,
+            "time_from_start": _number("command.time_from_start", _get(cmd, "time_from_start", "command", 1.0),
+                                       nonneg=True)}
+
+
+def _safety(d: Mapping[str, Any]) -> dict[str, Any]:
     safety = d.get("safety") or {}
-    program_running = _topic("safety.program_running", safety["program_running"]) if safety.get("program_running") else ""
-    speed_scaling = _topic("safety.speed_scaling", safety["speed_scaling"]) if safety.get("speed_scaling") else ""
-    scaling_unit = _choice("safety.speed_scaling_unit", safety.get("speed_scaling_unit", "fraction"),
-                           ("fraction", "percent"))
+    return {"program_running_topic": (_topic("safety.program_running", safety["program_running"])
+                                      if safety.get("program_running") else ""),
+            "speed_scaling_topic": (_topic("safety.speed_scaling", safety["speed_scaling"])
+                                    if safety.get("speed_scaling") else ""),
+            "speed_scaling_unit": _choice("safety.speed_scaling_unit", safety.get("speed_scaling_unit", "fraction"),
+                                          ("fraction", "percent"))}
+
+
+def _joint_states(d: Mapping[str, Any]) -> dict[str, Any]:
     js = _get(d, "joint_states", "", {"topic": "/joint_states"})
-    js_source = _choice("joint_states.stamp_source", js.get("stamp_source", "header"), STAMP_SOURCES)
-    js_bound = _number("joint_states.stamp_bound", js.get("stamp_bound", 0.005), nonneg=True)
+    return {"joint_state_topic": _topic("joint_states.topic", _get(js, "topic", "joint_states", "/joint_states")),
+            "joint_stamp_source": _choice("joint_states.stamp_source", js.get("stamp_source", "header"), STAMP_SOURCES),
+            "joint_stamp_bound": _number("joint_states.stamp_bound", js.get("stamp_bound", 0.005), nonneg=True)}
+
+
+def _sensation(d: Mapping[str, Any]) -> dict[str, Any]:
     sens = _get(d, "sensation", "")
     stype = _choice("sensation.type", _get(sens, "type", "sensation", "LaserScan"), tuple(SENSATION_TYPES))
     size = _int("sensation.size", _get(sens, "size", "sensation"))
     if stype == "Image" and size % 3:
         raise RobotConfigError("sensation.size", size, "an Image sensation is RGB: 3 values per pixel")
     no_return = _get(sens, "no_return", "sensation", None)
-    if no_return is not None:
-        no_return = _number("sensation.no_return", no_return, nonneg=True)
-    s_source = _choice("sensation.stamp_source", sens.get("stamp_source", "header"), STAMP_SOURCES)
-    s_latency = _number("sensation.latency", sens.get("latency", 0.0), nonneg=True)
     rays = sens.get("invalid_rays", {}) or {}
     _known(rays, "sensation.invalid_rays", set(RAY_POLICIES))
-    invalid_rays = {k: _choice(f"sensation.invalid_rays.{k}", rays.get(k, RAY_DEFAULTS[k]), RAY_POLICIES[k])
-                    for k in RAY_POLICIES}
     buffer_mb = _number("sensation.buffer_mb", sens.get("buffer_mb", 256), positive=True)
-    resize = sens.get("resize")
-    if resize is not None:
-        if stype != "Image":
-            raise RobotConfigError("sensation.resize", resize, "only an Image sensation can be resized")
-        if (not isinstance(resize, (list, tuple)) or len(resize) != 2
-                or not all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in resize)):
-            raise RobotConfigError("sensation.resize", resize, "must be [width, height] in pixels")
-        if size not in (resize[0] * resize[1] * 3, resize[0] * resize[1]):
-            raise RobotConfigError("sensation.size", size, f"a {resize[0]}x{resize[1]} image has "
-                                   f"{resize[0] * resize[1] * 3} values (RGB) or {resize[0] * resize[1]} (mono8)")
-        resize = (int(resize[0]), int(resize[1]))
+    return {"sensation_topic": _topic("sensation.topic", _get(sens, "topic", "sensation")),
+            "sensation_type": stype, "sensation_size": size,
+            "no_return": _number("sensation.no_return", no_return, nonneg=True) if no_return is not None else None,
+            "sensation_stamp_source": _choice("sensation.stamp_source", sens.get("stamp_source", "header"),
+                                              STAMP_SOURCES),
+            "sensation_latency": _number("sensation.latency", sens.get("latency", 0.0), nonneg=True),
+            "invalid_rays": {k: _choice(f"sensation.invalid_rays.{k}", rays.get(k, RAY_DEFAULTS[k]), RAY_POLICIES[k])
+                             for k in RAY_POLICIES},
+            "sensation_buffer_bytes": int(buffer_mb * (1 << 20)),
+            "image_resize": _resize(sens.get("resize"), stype, size),
+            "max_latency": _number("sensation.max_latency", sens.get("max_latency", 2.0), positive=True)}
+
+
+def _resize(resize: Any, stype: str, size: int) -> Optional[tuple[int, int]]:
+    if resize is None:
+        return None
+    if stype != "Image":
+        raise RobotConfigError("sensation.resize", resize, "only an Image sensation can be resized")
+    if (not isinstance(resize, (list, tuple)) or len(resize) != 2
+            or not all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in resize)):
+        raise RobotConfigError("sensation.resize", resize, "must be [width, height] in pixels")
+    if size not in (resize[0] * resize[1] * 3, resize[0] * resize[1]):
+        raise RobotConfigError("sensation.size", size, f"a {resize[0]}x{resize[1]} image has "
+                               f"{resize[0] * resize[1] * 3} values (RGB) or {resize[0] * resize[1]} (mono8)")
+    return int(resize[0]), int(resize[1])
+
+
+def _settle(d: Mapping[str, Any], n: int) -> dict[str, Any]:
     st = _get(d, "settle", "", {})
     tol = _vector("settle.position_tolerance", _get(st, "position_tolerance", "settle", 0.01), n)
     if np.any(tol <= 0):
         raise RobotConfigError("settle.position_tolerance", tol.tolist(), "must be positive")
-    vthr = _positive_vector("settle.velocity_threshold", _get(st, "velocity_threshold", "settle", 0.05), n)
+    return {"position_tolerance": tol,
+            "velocity_threshold": _positive_vector("settle.velocity_threshold",
+                                                   _get(st, "velocity_threshold", "settle", 0.05), n),
+            "settle_time": _number("settle.settle_time", _get(st, "settle_time", "settle", 0.1), nonneg=True),
+            "settle_timeout": _number("settle.timeout", _get(st, "timeout", "settle", 5.0), positive=True),
+            "sensation_timeout": _number("settle.sensation_timeout", _get(st, "sensation_timeout", "settle", 1.0),
+                                         positive=True),
+            "silent_warning": _number("settle.silent_warning", _get(st, "silent_warning", "settle", 2.0),
+                                      positive=True)}
+
+
+def _ground_truth(d: Mapping[str, Any]) -> Optional[GroundTruthConfig]:
     gt = _get(d, "ground_truth", "", None)
-    ground_truth = None
-    if gt is not None:
-        ground_truth = GroundTruthConfig(
-            topic=_topic("ground_truth.topic", _get(gt, "topic", "ground_truth")),
-            dims=_int("ground_truth.dims", _get(gt, "dims", "ground_truth", 2), 2),
-            held_out=_int("ground_truth.held_out", _get(gt, "held_out", "ground_truth", 200), 2),
-            stamp_source=_choice("ground_truth.stamp_source", gt.get("stamp_source", "header"), STAMP_SOURCES))
-        if ground_truth.dims > 3:
-            raise RobotConfigError("ground_truth.dims", ground_truth.dims, "must be 2 (x, y) or 3 (x, y, z)")
-    probe = _get(d, "probe", "", {})
-    clock = d.get("clock") or {}
-    cfg = RobotConfig(
-        name=str(_get(d, "name", "", "robot")), joint_names=tuple(names), low=low, high=high,
-        command_topic=command_topic, command_type=command_type, time_from_start=time_from_start,
-        joint_state_topic=_topic("joint_states.topic", _get(js, "topic", "joint_states", "/joint_states")),
-        sensation_topic=_topic("sensation.topic", _get(sens, "topic", "sensation")),
-        sensation_type=stype, sensation_size=size, no_return=no_return,
-        position_tolerance=tol, velocity_threshold=vthr,
-        settle_time=_number("settle.settle_time", _get(st, "settle_time", "settle", 0.1), nonneg=True),
-        settle_timeout=_number("settle.timeout", _get(st, "timeout", "settle", 5.0), positive=True),
-        sensation_timeout=_number("settle.sensation_timeout", _get(st, "sensation_timeout", "settle", 1.0),
-                                  positive=True),
-        silent_warning=_number("settle.silent_warning", _get(st, "silent_warning", "settle", 2.0), positive=True),
-        motor_state=motor_state, segmentation=segmentation,
-        probe_per_joint=_int("probe.per_joint", _get(probe, "per_joint", "probe", 8)),
-        transitions_per_message=_int("transitions_per_message", d.get("transitions_per_message", 100)),
-        ground_truth=ground_truth, source=source, raw=dict(d),
-        max_velocity=max_velocity, max_acceleration=max_acceleration, max_step=max_step, continuous=continuous,
-        joint_stamp_source=js_source, joint_stamp_bound=js_bound, sensation_stamp_source=s_source,
-        sensation_latency=s_latency, image_resize=resize, invalid_rays=invalid_rays, sensation_buffer_bytes=int(buffer_mb * (1 << 20)),
-        max_skew=_number("clock.max_skew", clock.get("max_skew", 0.25), positive=True),
-        max_latency=_number("sensation.max_latency", sens.get("max_latency", 2.0), positive=True),
-        stream_rate=stream_rate, program_running_topic=program_running, speed_scaling_topic=speed_scaling,
-        speed_scaling_unit=scaling_unit,
-        latency_drift=_number("clock.latency_drift", clock.get("latency_drift", 0.1), positive=True),
-        transitions_max_bytes=_int("transitions_max_bytes", d.get("transitions_max_bytes", 8 << 20), 1024))
-    longest, j = cfg.longest_move()
-    if not still and cfg.settle_timeout < longest + cfg.settle_time:
-        raise RobotConfigError(
-            "settle.timeout", cfg.settle_timeout,
-            f"is shorter than the longest move ({longest:.3g} s for {names[j]} at joints.max_velocity / "
-            f"max_acceleration, over {'command.max_step' if max_step is not None else 'its whole box'}) plus "
-            f"settle.settle_time {cfg.settle_time:g} s: every long move would time out and the next command would "
-            f"interrupt the arm; raise settle.timeout (2x the move is a safe margin) or set command.max_step")
-    return cfg
+    if gt is None:
+        return None
+    ground_truth = GroundTruthConfig(
+        topic=_topic("ground_truth.topic", _get(gt, "topic", "ground_truth")),
+        dims=_int("ground_truth.dims", _get(gt, "dims", "ground_truth", 2), 2),
+        held_out=_int("ground_truth.held_out", _get(gt, "held_out", "ground_truth", 200), 2),
+        stamp_source=_choice("ground_truth.stamp_source", gt.get("stamp_source", "header"), STAMP_SOURCES))
+    if ground_truth.dims > 3:
+        raise RobotConfigError("ground_truth.dims", ground_truth.dims, "must be 2 (x, y) or 3 (x, y, z)")
+    return ground_truth
 
 
 def load_robot_config(path: str | Path) -> RobotConfig:
