@@ -9,7 +9,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -18,9 +17,10 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float32MultiArray
 
-from sm_msgs_py import ContractError, codecs, ros_env, topics
+from sm_msgs_py import ContractError, codecs, topics
 from sm_msgs_py.bag import BagReader, bag_summary
-from proc_util import REPO, reap, start, wait_for
+import proc_util
+from proc_util import reap, start, wait_for
 
 pytestmark = pytest.mark.integration
 
@@ -120,12 +120,7 @@ def test_nodes_reject_garbage_and_keep_serving(tmp_path, ros_node):
 
 # ---------------------------------------------------------------------- launcher
 def launch(run_dir: Path, *args: str, log: Path) -> subprocess.Popen:
-    env = ros_env.child_env(None)
-    env.pop("ROS_DOMAIN_ID", None)
-    handle = open(log, "wb")
-    return subprocess.Popen([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir), "--status-period", "1",
-                             *args], cwd=REPO, env=env, stdout=handle, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+    return proc_util.launch(run_dir, "--status-period", "1", *args, log=log)
 
 
 def alive(pid: int) -> bool:

@@ -7,36 +7,29 @@ message counts the run's own counters predict; and the bag must replay offline.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from sm_msgs_py import codecs, ros_env, topics
+from sm_msgs_py import codecs, topics
 from sm_msgs_py.bag import BagReader, bag_summary
-from proc_util import REPO
+from proc_util import run_launch, run_launches
 
 pytestmark = pytest.mark.integration
 
 TRANSITIONS, STEPS, EVAL_EVERY = 40000, 3000, 500
 
 
-def run_launcher(run_dir, exploration: str) -> dict:
-    env = ros_env.child_env(None)
-    env.pop("ROS_DOMAIN_ID", None)
-    out = subprocess.run([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir), "--exploration", exploration,
-                          "--transitions", str(TRANSITIONS), "--steps", str(STEPS), "--seed", "0",
-                          "-p", f"learner.eval_every={EVAL_EVERY}", "--status-period", "5"],
-                         cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
-    return json.loads((run_dir / "summary.json").read_text())
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("graph_science")
-    return {r: (base / r, run_launcher(base / r, r)) for r in ("MMT", "MTM")}
+    out = {}
+    for r in ("MMT", "MTM"):
+        run = run_launch(base / r, "--exploration", r, "--transitions", str(TRANSITIONS), "--steps", str(STEPS),
+                         "--seed", "0", "-p", f"learner.eval_every={EVAL_EVERY}", "--status-period", "5")
+        assert run.returncode == 0, run.tail()
+        out[r] = (base / r, run.summary)
+    return out
 
 
 def test_mmt_beats_mtm_through_the_graph(runs):
@@ -95,19 +88,15 @@ def test_recorded_bag_replays_offline(runs, tmp_path):
 
 def test_learner_node_resumes_from_its_checkpoint(tmp_path):
     """A second run with resume=true continues the first run's schedule from its checkpoint."""
-    env = ros_env.child_env(None)
-    env.pop("ROS_DOMAIN_ID", None)
     ckpt = tmp_path / "shared_checkpoint.pt"
 
     def launch(run: str, steps: int, resume: bool) -> dict:
-        out = subprocess.run([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(tmp_path / run),
-                              "--transitions", "5000", "--steps", str(steps), "--nodes",
-                              "simulator,learner,explorer", "-p", f"learner.checkpoint={ckpt}",
-                              "-p", f"learner.resume={'true' if resume else 'false'}", "-p", "learner.eval_every=100",
-                              "-p", f"learner.lr_decay_steps=600"],
-                             cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
-        assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
-        return json.loads((tmp_path / run / "summary.json").read_text())
+        out = run_launch(tmp_path / run, "--transitions", "5000", "--steps", str(steps), "--nodes",
+                         "simulator,learner,explorer", "-p", f"learner.checkpoint={ckpt}",
+                         "-p", f"learner.resume={'true' if resume else 'false'}", "-p", "learner.eval_every=100",
+                         "-p", "learner.lr_decay_steps=600", timeout=300)
+        assert out.returncode == 0, out.tail()
+        return out.summary
 
     first = launch("first", 300, resume=False)
     assert first["final"]["step"] == 300 and ckpt.exists()
@@ -125,21 +114,18 @@ def test_learner_node_resumes_from_its_checkpoint(tmp_path):
 def test_arm_worlds_run_through_the_graph(tmp_path, world, sensation_type, size):
     """The arm worlds end to end: discarded pairs are counted, never published, and the bag's
     sensations have the world's type and size."""
-    env = ros_env.child_env(None)
-    env.pop("ROS_DOMAIN_ID", None)
-    out = subprocess.run([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(tmp_path), "--world", world,
-                          "--transitions", "3000", "--steps", "200", "--seed", "1", "-p", "learner.eval_every=100",
-                          "-p", "learner.warmup=500"] + (["-p", "learner.dim_h=25"] if world == "arm_rgb" else []),
-                         cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
-    s = json.loads((tmp_path / "summary.json").read_text())
+    out = run_launch(tmp_path / "run", "--world", world, "--transitions", "3000", "--steps", "200", "--seed", "1",
+                     "-p", "learner.eval_every=100", "-p", "learner.warmup=500",
+                     *(["-p", "learner.dim_h=25"] if world == "arm_rgb" else []), timeout=300)
+    assert out.returncode == 0, out.tail()
+    s = out.summary
     t = s["transitions"]
     assert t["collected"] == 3000 and t["discarded"] > 0 and t["attempted"] == t["collected"] + t["discarded"]
     assert t["commands"] == 2 * t["attempted"] and t["received_by_learner"] == 3000
     assert s["final"]["step"] == 200 and 0 < s["final"]["Q_p"] < 1
-    info = bag_summary(tmp_path)
+    info = bag_summary(tmp_path / "run")
     assert info["types"][topics.SENSATION.absolute] == sensation_type
-    reader = BagReader(tmp_path)
+    reader = BagReader(tmp_path / "run")
     sensations = [codecs.decode_sensation(m.message) for m in reader.messages(topics=[topics.SENSATION.absolute])]
     assert sensations and all(v.shape == (size,) for v in sensations)
     rows = sum(len(codecs.decode_transitions(m.message, 3, size))
@@ -152,26 +138,15 @@ def test_arm_worlds_run_through_the_graph(tmp_path, world, sensation_type, size)
 def test_split_run_two_launchers_one_domain(tmp_path):
     """The multi-machine recipe on one host: a learner-only launcher, and a robot-side launcher
     that waits for the remote learner, explores, and ends when that learner is done."""
-    import os
-    env = ros_env.child_env(None)
-    domain = os.environ["ROS_DOMAIN_ID"]  # this test run's private domain, shared by both sides
-    common = [sys.executable, "-m", "sm_learner.experiment.launch", "--domain-id", domain, "--transitions", "4000",
-              "--steps", "300", "-p", "learner.eval_every=100", "-p", "learner.warmup=500", "--status-period", "5"]
-    gpu = subprocess.Popen(common + ["--run-dir", str(tmp_path / "gpu"), "--nodes", "learner"], cwd=REPO, env=env,
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        robot = subprocess.run(common + ["--run-dir", str(tmp_path / "robot"), "--nodes",
-                                         "simulator,evaluator,explorer", "--wait-for", "learner"],
-                               cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
-        gpu_out, _ = gpu.communicate(timeout=120)
-    finally:
-        if gpu.poll() is None:
-            gpu.kill()
-            gpu.wait()
-    assert robot.returncode == 0, robot.stdout[-2000:] + robot.stderr[-2000:]
-    assert gpu.returncode == 0, gpu_out[-2000:]
-    r = json.loads((tmp_path / "robot" / "summary.json").read_text())
-    g = json.loads((tmp_path / "gpu" / "summary.json").read_text())
+    common = ["--transitions", "4000", "--steps", "300", "-p", "learner.eval_every=100", "-p", "learner.warmup=500",
+              "--status-period", "5"]
+    done = run_launches({"gpu": (tmp_path / "gpu", [*common, "--nodes", "learner"]),
+                         "robot": (tmp_path / "robot", [*common, "--nodes", "simulator,evaluator,explorer",
+                                                        "--wait-for", "learner"])},
+                        domain="test", timeout=300)   # this test run's private domain, shared by both sides
+    assert done["robot"].returncode == 0, done["robot"].tail()
+    assert done["gpu"].returncode == 0, done["gpu"].tail()
+    r, g = done["robot"].summary, done["gpu"].summary
     assert r["final"]["step"] == g["final"]["step"] == 300 and 0 < r["final"]["Q_p"] < 1
     # the learner may finish its 300 steps before the last batches arrive: it needs its warm-up at least
     assert r["transitions"]["collected"] == 4000 and 500 <= g["transitions"]["received_by_learner"] <= 4000

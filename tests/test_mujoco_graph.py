@@ -14,20 +14,18 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 pytest.importorskip("mujoco")
 
-from sm_msgs_py import codecs, ros_env, topics  # noqa: E402
+from sm_msgs_py import codecs, topics  # noqa: E402
 from sm_msgs_py.bag import BagReader  # noqa: E402
 from sm_sim import make_world  # noqa: E402
 from sm_sim.ros.robot_io import is_hold  # noqa: E402
 from sm_learner.metrics import pairwise_distances  # noqa: E402
-from proc_util import REPO, reap  # noqa: E402
+from proc_util import run_launches  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
@@ -75,43 +73,27 @@ RECORDED = json.dumps([t.name for t in topics.ALL_TOPICS] + [topics.ROBOT_SCENE,
 MEDIAN_TOL, RAY_TOL, RAYS_WITHIN = 0.01, 0.02, 12
 
 
-def _env() -> dict:
-    env = ros_env.child_env(None)
-    env["ROS_DOMAIN_ID"] = str(ros_env.claim_domain_id())  # private, exported: a robot run takes the environment's
-    return env
-
-
-def _popen(args: list[str], run_dir) -> subprocess.Popen:
-    run_dir.mkdir(parents=True)
-    return subprocess.Popen([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir),
-                             "--seed", str(SEED), "--status-period", "10", *args],
-                            cwd=REPO, env=_env(), stdout=open(run_dir / "launch.log", "wb"),
-                            stderr=subprocess.STDOUT, start_new_session=True)
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """{"MMT", "MTM": simulator runs; "robot": the live robot run} -> (run dir, summary)."""
     base = tmp_path_factory.mktemp("mujoco_graph")
     config = base / "mujoco_arm.yaml"
     config.write_text(CONFIG)
-    procs = {"robot": _popen(
-        ["--robot", str(config), "--nodes", "recorder,mujoco_arm,robot,learner,evaluator,explorer",
-         "--transitions", str(TRANSITIONS), "--steps", "100", "-p", "learner.warmup=20", "-p", "learner.batch_size=20",
-         "-p", "learner.eval_every=50", "-p", "mujoco_arm.scene=MMT", "-p", f"mujoco_arm.block_size={BLOCK}",
-         "-p", f"recorder.topics={RECORDED}"], base / "robot")}
+    common = ["--seed", str(SEED), "--status-period", "10"]
+    specs = {"robot": (base / "robot", [
+        *common, "--robot", str(config), "--nodes", "recorder,mujoco_arm,robot,learner,evaluator,explorer",
+        "--transitions", str(TRANSITIONS), "--steps", "100", "-p", "learner.warmup=20", "-p", "learner.batch_size=20",
+        "-p", "learner.eval_every=50", "-p", "mujoco_arm.scene=MMT", "-p", f"mujoco_arm.block_size={BLOCK}",
+        "-p", f"recorder.topics={RECORDED}"])}
     for regime in ("MMT", "MTM"):
-        procs[regime] = _popen(["--world", "mujoco_arm", "--exploration", regime, "--transitions", str(SIM_TRANSITIONS),
-                                "--steps", str(SIM_STEPS), "-p", "learner.eval_every=250",
-                                "-p", f"learner.warmup={SIM_TRANSITIONS}"],   # trains on all of them: no race
-                               base / regime)
-    try:
-        for name, p in procs.items():
-            rc = p.wait(timeout=600)
-            assert rc == 0, (base / name / "launch.log").read_text()[-3000:]
-    finally:
-        reap(list(procs.values()))
-    return {name: (base / name, json.loads((base / name / "summary.json").read_text())) for name in procs}
+        specs[regime] = (base / regime, [*common, "--world", "mujoco_arm", "--exploration", regime,
+                                         "--transitions", str(SIM_TRANSITIONS), "--steps", str(SIM_STEPS),
+                                         "-p", "learner.eval_every=250",
+                                         "-p", f"learner.warmup={SIM_TRANSITIONS}"])   # trains on all of them: no race
+    done = run_launches(specs, domain="claim", timeout=600)
+    for name, run in done.items():
+        assert run.returncode == 0, run.tail()
+    return {name: (run.run_dir, run.summary) for name, run in done.items()}
 
 
 # ---------------------------------------------------------------------- through the simulator node

@@ -9,15 +9,13 @@ held-out visited states must be lower under MMT than under MTM.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from sm_msgs_py import codecs, ros_env, topics
+from sm_msgs_py import codecs, topics
 from sm_msgs_py.bag import BagReader
-from proc_util import REPO, reap
+from proc_util import run_launch, run_launches
 
 from sm_sim import make_world
 
@@ -44,37 +42,27 @@ REALISTIC_ARM = ["-p", "fake_arm.position_only:=true", "-p", "fake_arm.split_joi
 SCENES = {"MMT": ("realistic", REALISTIC, REALISTIC_ARM), "MTM": ("ideal", CONFIG, [])}
 
 
-def launch(run_dir, config, scene: str, arm_args=()) -> subprocess.Popen:
-    env = ros_env.child_env(None)
-    env["ROS_DOMAIN_ID"] = str(ros_env.claim_domain_id())  # private, exported: a robot run takes the environment's
-    run_dir.mkdir(parents=True)
-    return subprocess.Popen(
-        [sys.executable, "-m", "sm_learner.experiment.launch", "--robot", str(config), "--run-dir", str(run_dir),
-         "--nodes", "recorder,fake_arm,robot,learner,evaluator,explorer", "--seed", str(SEED),
-         "--transitions", str(TRANSITIONS), "--steps", str(STEPS), "--status-period", "10",
-         "-p", "learner.warmup=200", "-p", "learner.eval_every=200", "-p", f"fake_arm.scene={scene}",
-         "-p", "fake_arm.block_size=10", "-p", "fake_arm.joint_state_rate=100.0", "-p", "fake_arm.scan_rate=100.0",
-         "-p", f"fake_arm.range_max={RANGE_MAX}", "-p", f"recorder.topics={RECORDED}", "-p", f"fake_arm.translation_amplitude={AMPLITUDE}",
-         *[a.replace(":=", "=") for a in arm_args]],
-        cwd=REPO, env=env, stdout=open(run_dir / "launch.log", "wb"), stderr=subprocess.STDOUT,
-        start_new_session=True)
+def launch_args(config, scene: str, arm_args=()) -> list[str]:
+    return ["--robot", str(config), "--nodes", "recorder,fake_arm,robot,learner,evaluator,explorer", "--seed", str(SEED),
+            "--transitions", str(TRANSITIONS), "--steps", str(STEPS), "--status-period", "10",
+            "-p", "learner.warmup=200", "-p", "learner.eval_every=200", "-p", f"fake_arm.scene={scene}",
+            "-p", "fake_arm.block_size=10", "-p", "fake_arm.joint_state_rate=100.0", "-p", "fake_arm.scan_rate=100.0",
+            "-p", f"fake_arm.range_max={RANGE_MAX}", "-p", f"recorder.topics={RECORDED}",
+            "-p", f"fake_arm.translation_amplitude={AMPLITUDE}", *[a.replace(":=", "=") for a in arm_args]]
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("robot_graph")
-    procs = {}
+    specs = {}
     for scene, (kind, text, arm_args) in SCENES.items():
         config = base / f"robot_{kind}.yaml"
         config.write_text(text)
-        procs[scene] = launch(base / scene, config, scene, arm_args)
-    try:
-        for scene, p in procs.items():
-            rc = p.wait(timeout=900)
-            assert rc == 0, (base / scene / "launch.log").read_text()[-3000:]
-    finally:
-        reap(list(procs.values()))
-    return {scene: (base / scene, json.loads((base / scene / "summary.json").read_text())) for scene in procs}
+        specs[scene] = (base / scene, launch_args(config, scene, arm_args))
+    done = run_launches(specs, domain="claim", timeout=900)   # private, exported: a robot run takes the environment's
+    for scene, run in done.items():
+        assert run.returncode == 0, run.tail()
+    return {scene: (run.run_dir, run.summary) for scene, run in done.items()}
 
 
 def recorded(run_dir):
@@ -147,22 +135,14 @@ def test_a_run_whose_samples_all_fail_stops_as_failed_naming_the_fix(tmp_path):
     and after robot.fail_after of them the run stops as failed with the reason and the fix."""
     config = tmp_path / "robot.yaml"
     config.write_text(CONFIG)
-    env = ros_env.child_env(None)
-    env["ROS_DOMAIN_ID"] = str(ros_env.claim_domain_id())  # private, exported: a robot run takes the environment's
     run_dir = tmp_path / "run"
-    p = subprocess.Popen(
-        [sys.executable, "-m", "sm_learner.experiment.launch", "--robot", str(config), "--run-dir", str(run_dir),
-         "--nodes", "fake_arm,robot,explorer", "--transitions", "50", "--status-period", "10", "--timeout", "300",
-         "-p", "robot.fail_after=6", "-p", "fake_arm.clock_offset=3.0", "-p", "fake_arm.joint_state_rate=100.0",
-         "-p", "fake_arm.scan_rate=100.0"],
-        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
-    try:
-        out, _ = p.communicate(timeout=400)
-    finally:
-        reap([p])
-    text = out.decode(errors="replace")
-    assert p.returncode == 1, text[-3000:]
-    summary = json.loads((run_dir / "summary.json").read_text())
+    run = run_launch(run_dir, "--robot", str(config), "--nodes", "fake_arm,robot,explorer", "--transitions", "50",
+                     "--status-period", "10", "--timeout", "300", "-p", "robot.fail_after=6",
+                     "-p", "fake_arm.clock_offset=3.0", "-p", "fake_arm.joint_state_rate=100.0",
+                     "-p", "fake_arm.scan_rate=100.0", domain="claim", timeout=400)
+    text = run.output
+    assert run.returncode == 1, run.tail()
+    summary = run.summary
     assert summary["status"] == "failed" and summary["failed_nodes"] == ["robot"], summary["status"]
     assert summary["exit_codes"]["robot"] == 3
     assert summary["transitions"]["collected"] == 0
@@ -184,20 +164,12 @@ def test_a_controller_that_does_not_fit_the_config_is_refused_before_any_command
     reads the controller's parameters and refuses to start; nothing is sent to the arm."""
     config = tmp_path / "robot.yaml"
     config.write_text(CONFIG)
-    env = ros_env.child_env(None)
-    env["ROS_DOMAIN_ID"] = str(ros_env.claim_domain_id())  # private, exported: a robot run takes the environment's
     run_dir = tmp_path / "run"
-    p = subprocess.Popen(
-        [sys.executable, "-m", "sm_learner.experiment.launch", "--robot", str(config), "--run-dir", str(run_dir),
-         "--nodes", "fake_arm,robot,explorer", "--transitions", "5", "--status-period", "10", "--timeout", "300",
-         "-p", "fake_arm.command_interfaces=[velocity]"],
-        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
-    try:
-        out, _ = p.communicate(timeout=400)
-    finally:
-        reap([p])
-    text = out.decode(errors="replace")
-    summary = json.loads((run_dir / "summary.json").read_text())
+    run = run_launch(run_dir, "--robot", str(config), "--nodes", "fake_arm,robot,explorer", "--transitions", "5",
+                     "--status-period", "10", "--timeout", "300", "-p", "fake_arm.command_interfaces=[velocity]",
+                     domain="claim", timeout=400)
+    text = run.output
+    summary = run.summary
     assert summary["status"] == "failed" and summary["exit_codes"]["explorer"] == 2, text[-3000:]
     assert "command_interfaces=['velocity']" in text and "'position' command interface" in text, text[-3000:]
     assert summary["exit_codes"]["robot"] == 0 and "received_commands=" not in (run_dir / "logs" / "robot.log").read_text()

@@ -19,19 +19,15 @@ from std_msgs.msg import Float32MultiArray
 
 from sm_msgs_py import codecs, ros_env, topics
 from sm_msgs_py.bag import bag_summary, read_bag_metadata
-from proc_util import REPO, reap, start
+from proc_util import REPO, launch, reap, start
 
 pytestmark = pytest.mark.integration
 
 
 def _launch(run_dir, namespace, *extra, log):
-    env = ros_env.child_env(int(os.environ["ROS_DOMAIN_ID"]))  # an exported domain: both stacks in it
-    handle = open(log, "wb")
-    return subprocess.Popen([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir),
-                             "--namespace", namespace, "--nodes", "recorder,simulator,learner,explorer",
-                             "--transitions", "1500", "--status-period", "5", "-p", "learner.warmup=300",
-                             "-p", "learner.eval_every=20", *extra],
-                            cwd=REPO, env=env, stdout=handle, stderr=subprocess.STDOUT, start_new_session=True)
+    return launch(run_dir, "--namespace", namespace, "--nodes", "recorder,simulator,learner,explorer",
+                  "--transitions", "1500", "--status-period", "5", "-p", "learner.warmup=300",
+                  "-p", "learner.eval_every=20", *extra, domain="test", log=log)   # an exported domain: both stacks in it
 
 
 def test_two_stacks_in_one_domain_under_two_namespaces_do_not_see_each_other(tmp_path):

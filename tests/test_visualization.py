@@ -10,8 +10,6 @@ each point cloud is a published encoding, and the projection markers give back t
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from collections import defaultdict
 
 import numpy as np
@@ -21,13 +19,13 @@ from rclpy.serialization import deserialize_message
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from visualization_msgs.msg import MarkerArray
 
-from sm_msgs_py import ContractError, cdr, codecs, ros_env, topics
+from sm_msgs_py import ContractError, cdr, codecs, topics
 from sm_learner.metrics import affine_projection, dissimilarities, pairwise_distances
 from sm_learner.visual import encoding_points, position_colours, projection_markers
 from sm_sim import make_world
 from sm_sim.scene import arm_joints, scene
 from sm_sim.worlds.arm import WALL_COLOURS
-from proc_util import REPO
+from proc_util import run_launch
 
 SEED = 2
 
@@ -138,16 +136,13 @@ def q_p_of(projection: np.ndarray, p: np.ndarray) -> float:
 def recorded(tmp_path_factory):
     """One short arm run, its bag decoded independently: {topic: [(log_time, message)]}."""
     run_dir = tmp_path_factory.mktemp("visualization") / "run"
-    env = ros_env.child_env(None)
-    env.pop("ROS_DOMAIN_ID", None)
-    out = subprocess.run([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir), "--world", "arm",
-                          "--seed", str(SEED), "--transitions", "3000", "--steps", "300", "-p", "learner.eval_every=100",
-                          "-p", "learner.warmup=500", "-p", "simulator.markers_period=0.1", "--status-period", "5",
-                          # translations within ±6: a picture's translation is then one some valid pair
-                          # was recorded under (at ±12 most blocks keep no pair at all)
-                          "-p", "simulator.translation_amplitude=6"],
-                         cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    out = run_launch(run_dir, "--world", "arm", "--seed", str(SEED), "--transitions", "3000", "--steps", "300",
+                     "-p", "learner.eval_every=100", "-p", "learner.warmup=500", "-p", "simulator.markers_period=0.1",
+                     "--status-period", "5",
+                     # translations within ±6: a picture's translation is then one some valid pair
+                     # was recorded under (at ±12 most blocks keep no pair at all)
+                     "-p", "simulator.translation_amplitude=6", timeout=300)
+    assert out.returncode == 0, out.tail()
     store = get_typestore(Stores.EMPTY)
     registered: set[str] = set()
     messages: dict[str, list] = defaultdict(list)
