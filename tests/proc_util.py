@@ -65,8 +65,10 @@ def launch(run_dir: Path, *args: str, domain: str = "own", log: Path | None = No
     log = Path(log) if log is not None else run_dir.parent / f"{run_dir.name}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     handle = open(log, "wb")
-    return subprocess.Popen([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir), *args],
+    proc = subprocess.Popen([sys.executable, "-m", "sm_learner.experiment.launch", "--run-dir", str(run_dir), *args],
                             cwd=REPO, env=env, stdout=handle, stderr=subprocess.STDOUT, start_new_session=True)
+    proc.env = env          # the environment it runs in (its domain): what another command must join
+    return proc
 
 
 class LaunchRun:
