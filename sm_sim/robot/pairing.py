@@ -135,8 +135,8 @@ class Pairer:
         self.finished: collections.deque[Sample] = collections.deque(maxlen=FINISHED_KEPT)
         # one segmentation cuts the joint states into samples (the rest tracker runs beside the
         # sample that waits for its sensation)
-        self.segmentation = (StillnessSegmentation(self) if config.segmentation == "stillness"
-                             else CommandSegmentation(self))
+        self.stillness = config.segmentation == "stillness"
+        self.segmentation = StillnessSegmentation(self) if self.stillness else CommandSegmentation(self)
 
     # ------------------------------------------------------------------ counters
     @property

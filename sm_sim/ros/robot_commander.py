@@ -248,8 +248,10 @@ class RobotCommander:
         self.watch.settled()
 
     def hold(self) -> None:
-        """On any stop: decelerate from the measured velocity within the limits, never reversing."""
-        if self.dry_run or self.pub is None:
+        """On any stop: decelerate from the measured velocity within the limits, never reversing.
+        Nothing when this run never commanded the arm: a hold would be a command of its own, to an
+        arm someone else may be moving (a refused or inactive controller never gets one)."""
+        if self.dry_run or self.pub is None or self.sent == 0:
             return
         pose = self.pose if self.pose is not None else self.motion.last_target
         if pose is None:

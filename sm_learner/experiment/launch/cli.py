@@ -119,9 +119,11 @@ def resolve_robot(config: dict[str, Any], args: argparse.Namespace) -> None:
     if args.dry_run:
         params.setdefault("explorer", {})["dry_run"] = True
         config["dry_run"] = True
-    # the arm's controller and the bridge, and the recorder (which subscribes once the explorer's
-    # publisher shows up): no command goes out before all of them listen, so the bag holds every one
-    params.setdefault("explorer", {}).setdefault("command_subscribers", 2 + ("recorder" in config["nodes"]))
+    # the arm's controller and the bridge (with segmentation: stillness it reads no command), and
+    # the recorder (which subscribes once the explorer's publisher shows up): no command goes out
+    # before all of them listen, so the bag holds every one
+    bridge = int("robot" in config["nodes"] and cfg.segmentation == "command")
+    params.setdefault("explorer", {}).setdefault("command_subscribers", 1 + bridge + ("recorder" in config["nodes"]))
     if not cfg.command_topic and "explorer" in config["nodes"]:
         raise SystemExit(f"--robot {config['robot']}: segmentation: stillness with no command.topic: nothing is "
                          f"commanded, so drop 'explorer' from --nodes (something else moves the arm)")
