@@ -7,6 +7,7 @@ our joints, stamped within ``joint_states.stamp_bound``, is a joint state of the
 from __future__ import annotations
 
 import collections
+import math
 from dataclasses import dataclass
 from typing import Optional, Sequence
 
@@ -36,6 +37,7 @@ class JointMerger:
         self._pending: collections.deque = collections.deque()   # incomplete split messages: [stamp, missing]
         self._maps: dict = {}               # joint names as a driver sends them -> where ours are
         self.expired = 0                    # pending messages the last one found hopeless
+        self._newest = -1                   # the newest stamp any joint has
 
     def add(self, names: Sequence[str], positions, velocities, stamp: int, header_stamp: int) -> Merged:
         """One message; ``stamp`` is what its joints count as (its header, or its arrival)."""
@@ -49,17 +51,20 @@ class JointMerger:
         if not present.size:
             return Merged(foreign=True)
         pos = pos_all[src]
-        if not np.isfinite(pos).all():
+        if not math.isfinite(float(pos.sum())) and not np.isfinite(pos).all():   # the sum: a quick look first
             return Merged("invalid_joint_state")
-        if (self._stamp[present] > stamp).any():
+        if stamp < self._newest and (self._stamp[present] > stamp).any():
             return Merged("stamp_backwards")
         vel_all = np.asarray(velocities, dtype=np.float64).reshape(-1)
         vel = vel_all[src] if vel_all.size == pos_all.size else np.full(present.size, np.nan)
         if self._pending:
             self._expire(stamp, present_names)
+        self._newest = max(self._newest, stamp)
         self._stamp[present] = stamp
         self._pos[present] = pos
         self._vel[present] = vel                  # non-finite: no velocity for that joint
+        if present.size == len(self.names):       # every joint in one message (the common case): complete
+            return Merged(accepted=True, positions=pos, velocities=vel)
         if np.any(stamp - self._stamp > self.bound_ns):   # never seen (-1) or too old: not complete yet
             missing = {self.names[j] for j in np.flatnonzero(stamp - self._stamp > self.bound_ns)}
             self._pending.append([stamp, missing])

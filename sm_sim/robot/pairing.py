@@ -76,6 +76,7 @@ class Pairer:
         self.vthr = np.broadcast_to(np.asarray(config.velocity_threshold, dtype=np.float64), (n,)).copy()
         cont = tuple(config.continuous) or (False,) * n
         self.continuous = np.array(cont, dtype=bool)
+        self._any_continuous = bool(self.continuous.any())
         self.settle_ns = int(round(config.settle_time * 1e9))
         self.settle_timeout_ns = int(round(config.settle_timeout * 1e9))
         self.sensation_timeout_ns = int(round(config.sensation_timeout * 1e9))
@@ -254,7 +255,7 @@ class Pairer:
 
     def _error(self, pos: np.ndarray, ref: np.ndarray) -> np.ndarray:
         err = pos - ref
-        if self.continuous.any():
+        if self._any_continuous:
             err = np.where(self.continuous, wrap(err), err)
         return err
 
