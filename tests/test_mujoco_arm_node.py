@@ -3,6 +3,7 @@ at the measured joints, the tip as ground truth, interpolated trajectories with 
 from __future__ import annotations
 
 import array
+import contextlib
 import time
 
 import numpy as np
@@ -34,9 +35,15 @@ def spin(node, predicate, timeout):
     return bool(predicate())
 
 
-def test_mujoco_arm_node_moves_settles_and_reads(tmp_path):
+@contextlib.contextmanager
+def mujoco_arm(tmp_path, *params: str):
+    """sm-mujoco-arm in its own process and a test node subscribed to what it publishes; the node's
+    log is checked for tracebacks once it is reaped."""
     log = tmp_path / "mujoco_arm.log"
-    proc = start(["-m", "sm_sim.nodes.mujoco_arm", "--ros-args", "-p", "seed:=3", "-p", "scene:=MTM"], log)
+    args = ["-m", "sm_sim.nodes.mujoco_arm", "--ros-args", "-p", "seed:=3", "-p", "scene:=MTM"]
+    for p in params:
+        args += ["-p", p]
+    proc = start(args, log)
     rclpy.init()
     node = rclpy.create_node("test_mujoco_arm")
     got = {"js": [], "scan": [], "tip": [], "scene": []}
@@ -44,11 +51,25 @@ def test_mujoco_arm_node_moves_settles_and_reads(tmp_path):
     node.create_subscription(LaserScan, topics.ROBOT_SCAN, got["scan"].append, topics.SENSOR_QOS)
     node.create_subscription(PointStamped, topics.ROBOT_TIP, got["tip"].append, topics.SENSOR_QOS)
     node.create_subscription(PointStamped, topics.ROBOT_SCENE, got["scene"].append, topics.HISTORY_QOS)
-    traj = node.create_publisher(JointTrajectory, "/arm_controller/joint_trajectory", topics.COMMAND_QOS)
-    fwd = node.create_publisher(Float64MultiArray, "/arm_controller/commands", topics.COMMAND_QOS)
     try:
-        assert spin(node, lambda: got["js"] and got["scan"] and got["tip"] and got["scene"]
-                    and node.count_subscribers("/arm_controller/joint_trajectory") >= 1, 90), log.read_text()
+        yield node, got, log
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        reap([proc])
+    text = log.read_text()
+    assert "Traceback" not in text, text[-3000:]
+
+
+def wait_ready(node, got, log, command_topic: str) -> None:
+    assert spin(node, lambda: got["js"] and got["scan"] and got["tip"] and got["scene"]
+                and node.count_subscribers(command_topic) >= 1, 90), log.read_text()
+
+
+def test_mujoco_arm_node_moves_settles_and_reads(tmp_path):
+    with mujoco_arm(tmp_path) as (node, got, log):
+        traj = node.create_publisher(JointTrajectory, "/arm_controller/joint_trajectory", topics.COMMAND_QOS)
+        wait_ready(node, got, log, "/arm_controller/joint_trajectory")
         world = make_world("mujoco_arm", 3)
         js = got["js"][-1]
         assert list(js.name) == NAMES and len(js.velocity) == 4
@@ -89,22 +110,23 @@ def test_mujoco_arm_node_moves_settles_and_reads(tmp_path):
             expect = np.where(s[0] >= world.max_range, np.inf, s[0])
             fin = np.isfinite(expect)
             assert np.median(np.abs(r[fin] - expect[fin])) < 5e-3
-        # a forward command steps the reference: the arm overshoots on its way
-        n_scene = len(got["scene"])
+
+
+def test_mujoco_arm_forward_controller_steps_and_overshoots(tmp_path):
+    """The forward_command_controller stand-in: a Float64MultiArray (the controller's joint order)
+    steps the reference; the PD-driven joint overshoots on its way, then holds the new value."""
+    with mujoco_arm(tmp_path, "controller_type:=forward") as (node, got, log):
+        fwd = node.create_publisher(Float64MultiArray, "/arm_controller/commands", topics.COMMAND_QOS)
+        wait_ready(node, got, log, "/arm_controller/commands")
+        assert node.count_subscribers("/arm_controller/joint_trajectory") == 0   # one controller, as on a real arm
         fwd.publish(Float64MultiArray(data=array.array("d", [0.3, 0.3, -0.6, 0.4])))
         peak = []
 
         def stepped_and_still() -> bool:
-            """Past 0.3 on the way down from 0.8, then still near 0.3 (an observable end: the
+            """Past 0.3 on the way up from 0, then still near 0.3 (an observable end: the
             simulation falls behind wall time on a busy machine, so no fixed time is enough)."""
             peak.append(got["js"][-1].position[0])
             tail = peak[-20:]
-            return (min(peak) < 0.3 - 0.01 and len(tail) == 20 and max(tail) - min(tail) < 2e-3
+            return (max(peak) > 0.3 + 0.01 and len(tail) == 20 and max(tail) - min(tail) < 2e-3
                     and abs(tail[-1] - 0.3) < 0.01)
-        assert spin(node, stepped_and_still, 20), (min(peak), peak[-20:])
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-        reap([proc])
-    text = log.read_text()
-    assert "Traceback" not in text, text[-3000:]
+        assert spin(node, stepped_and_still, 20), (max(peak), peak[-20:])

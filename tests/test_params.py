@@ -62,7 +62,7 @@ def test_integer_literals_are_taken_for_float_parameters():
         done(node)
     node = build(learner, "lr_end:=0", "warmup:=10", "buffer_capacity:=100")
     try:
-        assert node.config.lr_end == 0.0
+        assert node.network["lr_end"] == 0.0 and isinstance(node.network["lr_end"], float)
     finally:
         node.close()
         done(node)

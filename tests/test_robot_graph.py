@@ -160,16 +160,19 @@ def test_a_run_whose_samples_all_fail_stops_as_failed_naming_the_fix(tmp_path):
 
 
 def test_a_controller_that_does_not_fit_the_config_is_refused_before_any_command(tmp_path):
-    """A velocity interface behind the command topic: targets would become rad/s. The explorer
-    reads the controller's parameters and refuses to start; nothing is sent to the arm."""
+    """A forward controller with a velocity interface behind the command topic: position targets
+    would become rad/s. The explorer reads the controller's parameters and refuses to start;
+    nothing is sent to the arm. (A trajectory controller follows positions whatever its command
+    interface, through its PID: that one is accepted, see the unit tests of check_controller.)"""
     config = tmp_path / "robot.yaml"
-    config.write_text(CONFIG)
+    config.write_text(CONFIG.replace("{topic: /arm_controller/joint_trajectory, type: trajectory, time_from_start: 0.005}",
+                                     "{topic: /arm_controller/commands, type: forward, time_from_start: 0.05}"))
     run_dir = tmp_path / "run"
     run = run_launch(run_dir, "--robot", str(config), "--nodes", "fake_arm,robot,explorer", "--transitions", "5",
-                     "--status-period", "10", "--timeout", "300", "-p", "fake_arm.command_interfaces=[velocity]",
-                     domain="claim", timeout=400)
+                     "--status-period", "10", "--timeout", "300", "-p", "fake_arm.controller_type=forward",
+                     "-p", "fake_arm.interface_name=velocity", domain="claim", timeout=400)
     text = run.output
     summary = run.summary
     assert summary["status"] == "failed" and summary["exit_codes"]["explorer"] == 2, text[-3000:]
-    assert "command_interfaces=['velocity']" in text and "'position' command interface" in text, text[-3000:]
+    assert "interface_name='velocity'" in text and "forward_position_controller" in text, text[-3000:]
     assert summary["exit_codes"]["robot"] == 0 and "received_commands=" not in (run_dir / "logs" / "robot.log").read_text()
