@@ -145,7 +145,7 @@ def test_the_launcher_refuses_a_misspelt_parameter_naming_the_closest(tmp_path):
     assert "explorer.windw: not a parameter of the explorer node (did you mean window?)" in str(err.value)
     assert "anything_goes" not in str(err.value)   # /** goes to every node; each takes what it declares
     config = resolve(parse_args(["-p", "learner.warmup:=300", "--run-dir", str(tmp_path)]))
-    assert config["parameters"]["learner"]["warmup"] == 300
+    assert config.parameters["learner"]["warmup"] == 300
 
 
 def test_the_parameter_table_holds_every_nodes_declared_defaults():

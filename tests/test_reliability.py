@@ -89,20 +89,20 @@ def test_flow_control_reopens_after_a_lost_message_and_corrects_late_acks():
 
 # ---------------------------------------------------------------------- launcher decisions
 def _config(**learner):
-    return {"transitions": 500, "_params": {"learner": {"warmup": 2000, **learner}, "explorer": {"window": 20}}}
+    return {"learner": {"warmup": 2000, **learner}, "explorer": {"window": 20}}
 
 
 def test_impossible_settings_are_refused_naming_them(tmp_path):
     nodes = ["recorder", "simulator", "learner", "evaluator", "explorer"]
     with pytest.raises(SystemExit, match=r"--transitions 500 is below the learner's warm-up \(learner.warmup=2000\)"):
-        launch_checks.refuse_impossible(_config(), nodes)
+        launch_checks.refuse_impossible(_config(), 500, nodes)
     ok = _config(warmup=100)
-    launch_checks.refuse_impossible(ok, nodes)
+    launch_checks.refuse_impossible(ok, 500, nodes)
     missing = str(tmp_path / "nope.pt")
     with pytest.raises(SystemExit, match=r"learner.resume=true but learner.checkpoint='.*nope.pt' does not exist"):
-        launch_checks.refuse_impossible(_config(warmup=100, resume=True, checkpoint=missing), nodes)
+        launch_checks.refuse_impossible(_config(warmup=100, resume=True, checkpoint=missing), 500, nodes)
     # without an explorer the transitions target is not this side's business
-    launch_checks.refuse_impossible(_config(), ["learner"])
+    launch_checks.refuse_impossible(_config(), 500, ["learner"])
 
 
 def test_stall_names_the_waiting_node():

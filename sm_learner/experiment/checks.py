@@ -35,14 +35,14 @@ def _name(topic: topics.Topic, namespace: str) -> str:
 
 
 # ---------------------------------------------------------------------- before anything starts
-def refuse_impossible(config: Mapping[str, Any], nodes: list[str]) -> None:
-    """SystemExit naming the settings when the run could never finish as asked."""
+def refuse_impossible(params: Mapping[str, Mapping[str, Any]], transitions: int, nodes: list[str]) -> None:
+    """SystemExit naming the settings when the run could never finish as asked (``params``: each
+    node's ROS parameters, ``transitions``: the run's target, ``nodes``: the graph's)."""
     from sm_msgs_py.parameters import default
-    params = config["_params"]
     learner = {**{k: default("learner", k) for k in ("warmup", "buffer_capacity", "batch_size", "resume", "checkpoint")},
                **params.get("learner", {})}
     problems = []
-    transitions = int(config.get("transitions") or 0)
+    transitions = int(transitions or 0)
     warmup = int(learner["warmup"])
     if "learner" in nodes and "explorer" in nodes and 0 < transitions < warmup:
         problems.append(f"--transitions {transitions} is below the learner's warm-up (learner.warmup={warmup}): "

@@ -12,6 +12,7 @@ import yaml
 from sm_msgs_py import parameters, ros_env
 from sm_sim.worlds import WORLDS
 
+from .config import FILE_KEYS, LaunchConfig
 from .params import NODE_MODULES, ROBOT_NODES, START_ORDER, merge_params_file
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "launch_default.yaml"
@@ -26,6 +27,9 @@ def load_config(path: str | None) -> dict[str, Any]:
             user = yaml.safe_load(fh) or {}
         if not isinstance(user, dict):
             raise SystemExit(f"--config {path}: expected a YAML mapping, got {type(user).__name__}")
+        unknown = sorted(set(user) - set(FILE_KEYS))
+        if unknown:
+            raise SystemExit(f"--config {path}: unknown key(s) {unknown}; a run config holds {', '.join(FILE_KEYS)}")
         for key, value in user.items():
             if key == "parameters":
                 for node, params in (value or {}).items():
@@ -134,8 +138,9 @@ def resolve_robot(config: dict[str, Any], args: argparse.Namespace) -> None:
     config["ground_truth"] = cfg.ground_truth is not None
 
 
-def resolve(args: argparse.Namespace) -> dict[str, Any]:
-    """The run's full config: defaults < --config < flags. Recorded in summary.json."""
+def resolve(args: argparse.Namespace) -> LaunchConfig:
+    """The run's full config: defaults < --config < flags, built here and then frozen. Recorded
+    in summary.json."""
     config = load_config(args.config)
     if args.robot and (args.world or args.exploration):
         raise SystemExit("--robot: --world and --exploration belong to the simulator")
@@ -170,7 +175,7 @@ def resolve(args: argparse.Namespace) -> dict[str, Any]:
     for key in ("seed", "transitions", "steps"):
         if not isinstance(config[key], int) or config[key] < 0:
             raise SystemExit(f"{key}={config[key]!r}: must be a non-negative integer")
-    return config
+    return LaunchConfig.from_mapping(config)
 
 
 def parse_param(item: str) -> tuple[str, str, Any]:
@@ -215,5 +220,5 @@ def parse_remaps(items: list[str]) -> dict[str, list[str]]:
     return out
 
 
-def run_id(config: dict[str, Any]) -> str:
-    return f"{time.strftime('%Y%m%d-%H%M%S')}-{config['world']}-{config['exploration']}-s{config['seed']}"
+def run_id(config: LaunchConfig) -> str:
+    return f"{time.strftime('%Y%m%d-%H%M%S')}-{config.world}-{config.exploration}-s{config.seed}"

@@ -5,11 +5,14 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sm_msgs_py import graph
 
 from .. import checks as launch_checks
+
+if TYPE_CHECKING:
+    from .config import LaunchConfig
 
 
 @dataclass
@@ -111,16 +114,16 @@ def source_counters(obs: Observed) -> dict[str, float]:
     return obs.diagnostics.get("sm_simulator") or obs.diagnostics.get("sm_robot") or {}
 
 
-def q_unavailable(config: dict[str, Any]) -> bool:
+def q_unavailable(config: LaunchConfig) -> bool:
     """A robot without a ground-truth source: the evaluator cannot compute Q_p, Q_h."""
-    return bool(config.get("robot")) and not config.get("ground_truth")
+    return bool(config.robot) and not config.ground_truth
 
 
-def progress_line(config: dict[str, Any], obs: Observed, elapsed: float) -> str:
+def progress_line(config: LaunchConfig, obs: Observed, elapsed: float) -> str:
     sim = source_counters(obs)
     last = obs.metrics[-1] if obs.metrics else {}
-    return (f"[sm-launch] {elapsed:6.0f}s  transitions {int(sim.get('valid', 0))}/{config['transitions']}"
-            f" (discarded {int(sim.get('discarded', 0))})  step {int(obs.learner.get('step', 0))}/{config['steps']}"
+    return (f"[sm-launch] {elapsed:6.0f}s  transitions {int(sim.get('valid', 0))}/{config.transitions}"
+            f" (discarded {int(sim.get('discarded', 0))})  step {int(obs.learner.get('step', 0))}/{config.steps}"
             f"  loss {_fmt(obs.learner.get('loss'), '.4g')}  Q_p {_fmt(last.get('Q_p'))}  Q_h {_fmt(last.get('Q_h'))}")
 
 
@@ -131,10 +134,10 @@ def graph_unready(observer, obs: Observed, need: dict[str, int], publishers: dic
     return missing
 
 
-def await_remote_learner(config: dict[str, Any], obs: Observed, idle, timeout: float = 10.0) -> None:
+def await_remote_learner(config: LaunchConfig, obs: Observed, idle, timeout: float = 10.0) -> None:
     """A learner on another machine is not stopped from here: give its counters a moment to show
     the simulator's last batches (flushed while this side stopped) before the checks compare them."""
-    if "learner" not in config.get("remote_nodes", []) or "simulator" not in config["nodes"]:
+    if "learner" not in config.remote_nodes or "simulator" not in config.nodes:
         return
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

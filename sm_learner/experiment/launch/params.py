@@ -1,7 +1,7 @@
-"""The nodes' parameters and command lines: the run's flags, the config's ``parameters``, each
-``--params-file`` (rcl's rules: ``node``, ``/**/node`` or ``/**`` keys, values under
-``ros__parameters``), then ``-p``; written as ROS 2 params files, one per node, with the remaps
-and namespace each node is started with."""
+"""The nodes' params files and command lines: each ``--params-file`` merged by rcl's rules
+(``node``, ``/**/node`` or ``/**`` keys, values under ``ros__parameters``; ``-p`` wins), and each
+node's parameters (:meth:`.config.LaunchConfig.node_parameters`) written as a ROS 2 params file,
+with the remaps and namespace the node is started with."""
 from __future__ import annotations
 
 import os
@@ -13,16 +13,12 @@ import yaml
 
 from sm_msgs_py import graph
 
-from .. import checks as launch_checks
+from .config import NODE_MODULES, LaunchConfig
 
 # Derived from the graph's one node table (sm_msgs_py/graph.py).
-NODE_MODULES = {n.key: n.module for n in graph.NODES}
 START_ORDER = tuple(n.key for n in graph.NODES)
 NODE_NAMES = {n.key: n.ros_name for n in graph.NODES}
 ROBOT_NODES = list(graph.ROBOT_NODES)
-# simulated arms behind the ros2_control interface (--robot with --nodes ...,fake_arm or mujoco_arm,...):
-# seeded from the run seed, their scene translations recorded as ground truth
-SIM_ARMS = ("fake_arm", "mujoco_arm")
 
 
 def _key_matches(key: str, fqn: str) -> bool:
@@ -68,25 +64,6 @@ def merge_params_file(parameters: dict[str, dict[str, Any]], path: str, namespac
     return problems
 
 
-def node_parameters(config: dict[str, Any], run_dir: Path) -> dict[str, dict[str, Any]]:
-    """Each node's ROS parameters, seeds derived from the run seed."""
-    seed = int(config["seed"])
-    derived = {"simulator": dict(world=config["world"], exploration=config["exploration"], seed=seed),
-               "explorer": dict(seed=seed + 1, transitions=int(config["transitions"])),
-               "learner": dict(seed=seed, steps=int(config["steps"]))}
-    # derived from the run's flags, then the config's and -p's per-node values on top (they win)
-    params = {name: {**derived.get(name, {}), **(config["parameters"].get(name) or {})} for name in NODE_MODULES}
-    params["learner"].setdefault("checkpoint", str(run_dir / "checkpoint.pt"))
-    params["recorder"].setdefault("output", str(run_dir))  # the run folder is the rosbag2 bag folder
-    if config.get("robot_topics"):  # a robot session's bag also holds the arm's own streams (sm-replay --robot)
-        from sm_msgs_py import topics
-        params["recorder"].setdefault("topics", [t.name for t in topics.ALL_TOPICS] + config["robot_topics"]
-                                      + ([topics.ROBOT_SCENE] if set(SIM_ARMS) & set(config["nodes"]) else []))
-    for arm in SIM_ARMS:  # the stand-in arms' rooms and scenes follow the run seed
-        params[arm].setdefault("seed", seed)
-    return params
-
-
 def write_params_file(name: str, params: dict[str, Any], params_dir: Path) -> Path:
     """``<run>/params/<name>.yaml`` in ROS 2's params-file form, for any namespace (``/**/node``)."""
     params_dir.mkdir(parents=True, exist_ok=True)
@@ -107,56 +84,47 @@ def ros_args(params_file: Path, namespace: str = "/", remaps: list[str] | None =
     return out
 
 
-def node_command(name: str, config: dict[str, Any], run_dir: Path) -> list[str]:
+def node_command(name: str, config: LaunchConfig) -> list[str]:
     """The command line of one node: its module, its params file, namespace and remaps."""
-    params_file = write_params_file(name, config["_params"][name], run_dir / "params")
-    return [sys.executable, "-m", NODE_MODULES[name],
-            *ros_args(params_file, config.get("namespace", "/"), config.get("remaps", {}).get(name))]
+    params_file = write_params_file(name, config.node_parameters()[name], config.run_dir / "params")
+    return [sys.executable, "-m", NODE_MODULES[name], *ros_args(params_file, config.namespace, config.remaps.get(name))]
 
 
-def write_commands(config: dict[str, Any], run_dir: Path, domain: int) -> Path:
+def write_commands(config: LaunchConfig, domain: int) -> Path:
     """``<run>/params/commands.sh``: the environment and one command line per node, to restart
     any of them by hand from the run's own files."""
     import shlex
     lines = ["#!/bin/sh", "# the node commands of this run (start the recorder first, the explorer last)",
              f"export ROS_DOMAIN_ID={domain} ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')}"]
     for name in START_ORDER:
-        if name in config["nodes"]:
-            lines.append(shlex.join(node_command(name, config, run_dir)) + " &")
+        if name in config.nodes:
+            lines.append(shlex.join(node_command(name, config)) + " &")
     lines.append("wait")
-    path = run_dir / "params" / "commands.sh"
+    path = config.run_dir / "params" / "commands.sh"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n")
     return path
 
 
-def prepare_reliability(config: dict[str, Any]) -> None:
-    """Refuse impossible settings before anything starts; tell the explorer how many command
-    readers to wait for (the simulator and the recorder), so the bag holds every command."""
-    present = config["nodes"] + config["remote_nodes"]
-    launch_checks.refuse_impossible(config, present)
-    config["_params"]["explorer"].setdefault("subscribers", launch_checks.explorer_readers(present))
-
-
-def remapped_topics(config: dict[str, Any]) -> set[str]:
+def remapped_topics(config: LaunchConfig) -> set[str]:
     """Absolute names some node's ``-r FROM:=TO`` moves away: where that data goes is the user's
     choice, so the launcher cannot count its readers."""
     from sm_msgs_py import topics
     out: set[str] = set()
-    for rules in config.get("remaps", {}).values():
+    for rules in config.remaps.values():
         for rule in rules:
             src = rule.split(":=", 1)[0]
             if not src.startswith("__"):
-                out.add(topics.resolve(src, config.get("namespace", "/")))
+                out.add(topics.resolve(src, config.namespace))
     return out
 
 
-def drop_remapped(need: dict[str, int], publishers: dict, config: dict[str, Any]) -> tuple[dict, dict]:
+def drop_remapped(need: dict[str, int], publishers: dict, config: LaunchConfig) -> tuple[dict, dict]:
     """The readiness conditions without those on remapped topics (see :func:`remapped_topics`)."""
     from sm_msgs_py import topics
     gone = remapped_topics(config)
     if not gone:
         return need, publishers
-    ns = config.get("namespace", "/")
+    ns = config.namespace
     return ({t: n for t, n in need.items() if topics.resolve(t, ns) not in gone},
             {k: n for k, n in publishers.items() if k[1] not in gone})

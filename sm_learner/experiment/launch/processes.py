@@ -9,13 +9,14 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from sm_msgs_py import graph, ros_env, signals
 
 from .params import NODE_NAMES, node_command
 
 if TYPE_CHECKING:
+    from .config import LaunchConfig
     from .observer import Observed
 
 
@@ -33,18 +34,18 @@ class Proc:
             return ""
 
 
-def start_node(name: str, config: dict[str, Any], run_dir: Path, env: dict[str, str]) -> Proc:
+def start_node(name: str, config: LaunchConfig, env: dict[str, str]) -> Proc:
     """Start one node process. No ``preexec_fn`` (Python code between fork and exec can deadlock
     on the launcher's DDS threads): the node binds itself to this process (``SM_PARENT_PID``,
     :func:`sm_msgs_py.ros_env.bind_to_parent`) before it initialises rclpy."""
-    log = run_dir / "logs" / f"{name}.log"
-    cmd = node_command(name, config, run_dir)
+    log = config.run_dir / "logs" / f"{name}.log"
+    cmd = node_command(name, config)
     handle = open(log, "wb")
     with signals.spawn_blocked():  # a stop sent while the node imports waits for its handlers
         popen = subprocess.Popen(cmd, env={**env, ros_env.PARENT_PID_VAR: str(os.getpid())}, stdout=handle,
                                  stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     handle.close()
-    params = config["_params"][name]
+    params = config.node_parameters()[name]
     ends_itself = name == "explorer" or (name == "learner" and bool(params.get("exit_when_done")))
     return Proc(name, popen, log, expected_exit=ends_itself)
 

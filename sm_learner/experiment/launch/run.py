@@ -10,7 +10,6 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from sm_msgs_py import ros_env, signals
 
@@ -18,7 +17,8 @@ from .. import checks as launch_checks
 from ..operator import Console, call_resume
 from .cli import REPO_BAGS, parse_args, resolve, run_id
 from .observer import Observed, await_remote_learner, graph_unready, make_observer, progress_line, readiness
-from .params import NODE_NAMES, START_ORDER, drop_remapped, node_parameters, prepare_reliability, write_commands
+from .config import LaunchConfig
+from .params import NODE_NAMES, START_ORDER, drop_remapped, write_commands
 from .processes import Proc, await_final_counters, echo_dry_run, report_failed_node, start_node, stop_all
 from .summary import report, write_outputs
 
@@ -60,19 +60,19 @@ class Outcome:
     stalled: str = ""
 
 
-def start_graph(config: dict[str, Any], run_dir: Path, env: dict[str, str], args: argparse.Namespace,
+def start_graph(config: LaunchConfig, env: dict[str, str], args: argparse.Namespace,
                 observer, obs: Observed, procs: list[Proc], stop: signals.StopRequest, out: Outcome) -> None:
     """Start every node but the explorer, wait until the graph is ready (its subscriptions seen,
     its publishers matched as the nodes report), then start the explorer. A stop request, a dead
     node or the ready timeout ends the wait; the explorer is then not started."""
     import rclpy
     for name in START_ORDER:
-        if name in config["nodes"] and name != "explorer" and not stop.requested:
-            procs.append(start_node(name, config, run_dir, env))
-    present = config["nodes"] + config["remote_nodes"]  # local and remote nodes of the graph
-    need = readiness(present) if "explorer" in config["nodes"] else {}
-    publishers = (launch_checks.publisher_readiness(present, config["namespace"])
-                  if "explorer" in config["nodes"] else {})
+        if name in config.nodes and name != "explorer" and not stop.requested:
+            procs.append(start_node(name, config, env))
+    present = config.present  # local and remote nodes of the graph
+    need = readiness(present) if "explorer" in config.nodes else {}
+    publishers = (launch_checks.publisher_readiness(present, config.namespace)
+                  if "explorer" in config.nodes else {})
     need, publishers = drop_remapped(need, publishers, config)
     deadline = time.monotonic() + args.ready_timeout
     while (need or publishers) and not stop.requested:
@@ -85,18 +85,18 @@ def start_graph(config: dict[str, Any], run_dir: Path, env: dict[str, str], args
             print(f"[sm-launch] graph not ready after {args.ready_timeout:.0f}s; unmatched subscriptions: "
                   f"{missing}", file=sys.stderr, flush=True)
             break
-    if "explorer" in config["nodes"] and not out.failed and not stop.requested:
-        procs.append(start_node("explorer", config, run_dir, env))
-    (run_dir / "pids.json").write_text(json.dumps({p.name: p.popen.pid for p in procs}))
+    if "explorer" in config.nodes and not out.failed and not stop.requested:
+        procs.append(start_node("explorer", config, env))
+    (config.run_dir / "pids.json").write_text(json.dumps({p.name: p.popen.pid for p in procs}))
 
 
-def run_is_done(config: dict[str, Any], obs: Observed, procs: list[Proc], now: float, done_since: list) -> bool:
+def run_is_done(config: LaunchConfig, obs: Observed, procs: list[Proc], now: float, done_since: list) -> bool:
     """The run reached its end: the learner is done and its last step evaluated (or 10 s passed
     since it was done), or every process ended, or a robot run without a learner has its explorer
     finished. ``done_since`` holds the moment the learner was first seen done."""
-    present = config["nodes"] + config["remote_nodes"]
+    present = config.present
     explorer = next((p for p in procs if p.name == "explorer"), None)
-    target = int(config["_params"]["explorer"].get("transitions", 0) or 0)
+    target = int(config.node_parameters()["explorer"].get("transitions", 0) or 0)
     collecting = explorer is not None and target > 0 and explorer.popen.poll() is None
     if "learner" in present and not collecting:
         learner_done = obs.learner.get("done") == 1.0
@@ -111,19 +111,19 @@ def run_is_done(config: dict[str, Any], obs: Observed, procs: list[Proc], now: f
     if all(p.popen.poll() is not None for p in procs):
         return True
     # a robot run without a learner (a dry run, a recording): done when the explorer is
-    return bool(config.get("robot")) and explorer is not None and explorer.popen.poll() == 0
+    return bool(config.robot) and explorer is not None and explorer.popen.poll() == 0
 
 
-def watch(config: dict[str, Any], args: argparse.Namespace, observer, obs: Observed, procs: list[Proc],
+def watch(config: LaunchConfig, args: argparse.Namespace, observer, obs: Observed, procs: list[Proc],
           stop: signals.StopRequest, out: Outcome, t0: float) -> None:
     """Until the run ends: show progress, and decide why it ends (done, a failed node, a stall,
     the timeout, or a stop request)."""
     import rclpy
     next_status, dry_seen, done_since = 0.0, 0, []
-    console = Console(observer, config["namespace"], lambda text: print(f"[sm-launch] {text}", flush=True))
+    console = Console(observer, config.namespace, lambda text: print(f"[sm-launch] {text}", flush=True))
     shown_pause = ""
     stall = launch_checks.StallWatch(args.stall_timeout, time.monotonic(),
-                                     tuple(NODE_NAMES[n] for n in config["nodes"] if n in NODE_NAMES))
+                                     tuple(NODE_NAMES[n] for n in config.nodes if n in NODE_NAMES))
     explorer = next((p for p in procs if p.name == "explorer"), None)
     while not stop.requested:
         rclpy.spin_once(observer, timeout_sec=0.1)
@@ -152,9 +152,9 @@ def watch(config: dict[str, Any], args: argparse.Namespace, observer, obs: Obser
         if pause != shown_pause:
             shown_pause = pause
             print(f"[sm-launch] the explorer is {pause.upper()[:7]}{pause[7:]}; type 'resume' here, or run "
-                  f"`sm-launch --resume{'' if config['namespace'] == '/' else ' --namespace ' + config['namespace']}` "
+                  f"`sm-launch --resume{'' if config.namespace == '/' else ' --namespace ' + config.namespace}` "
                   "in another shell" if pause else "[sm-launch] the explorer goes on", flush=True)
-        if config.get("dry_run") and explorer is not None:  # the commands on the console, not only in the log
+        if config.dry_run and explorer is not None:  # the commands on the console, not only in the log
             dry_seen = echo_dry_run(explorer, dry_seen)
         if run_is_done(config, obs, procs, now, done_since):
             break
@@ -165,13 +165,13 @@ def watch(config: dict[str, Any], args: argparse.Namespace, observer, obs: Obser
         return
     # a remote node's 1 Hz counters: take a fresh set before stopping (this launcher's own nodes
     # send their final counters as they stop, and those are awaited below)
-    if config["remote_nodes"]:
+    if config.remote_nodes:
         t_end = time.monotonic() + 1.5
         while time.monotonic() < t_end and not stop.requested:
             rclpy.spin_once(observer, timeout_sec=0.05)
 
 
-def stop_graph(config: dict[str, Any], observer, obs: Observed, procs: list[Proc], stop: signals.StopRequest,
+def stop_graph(config: LaunchConfig, observer, obs: Observed, procs: list[Proc], stop: signals.StopRequest,
                out: Outcome) -> None:
     """Stop the nodes in order (a signal now hurries the stop, see :func:`stop_all`), take their
     final counters, and blame every node that did not exit 0."""
@@ -183,7 +183,7 @@ def stop_graph(config: dict[str, Any], observer, obs: Observed, procs: list[Proc
             rclpy.spin_once(observer, timeout_sec=0.05)
         else:
             time.sleep(0.05)
-    remote = {NODE_NAMES[n] for n in config.get("remote_nodes", []) if n in NODE_NAMES}
+    remote = {NODE_NAMES[n] for n in config.remote_nodes if n in NODE_NAMES}
 
     def before_stage(stage) -> None:
         if "recorder" in stage:
@@ -228,12 +228,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.resume:
         return resume(args)
     config = resolve(args)
-    run_dir = Path(args.run_dir or (REPO_BAGS / run_id(config))).resolve()
-    config["_params"] = node_parameters(config, run_dir)
-    prepare_reliability(config)  # refuses impossible settings before anything is created or started
+    config = config.with_run_dir(Path(args.run_dir or (REPO_BAGS / run_id(config))).resolve())
+    run_dir = config.run_dir
+    # impossible settings are refused before anything is created or started
+    launch_checks.refuse_impossible(config.node_parameters(), config.transitions, config.present)
     (run_dir / "logs").mkdir(parents=True, exist_ok=True)
 
-    robot = bool(config.get("robot"))
+    robot = bool(config.robot)
     exported = bool(os.environ.get("ROS_DOMAIN_ID", "").strip())
     if args.discovery:
         os.environ["SM_DISCOVERY"] = args.discovery
@@ -242,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     domain = choose_domain(args.domain_id, robot)
     env = ros_env.child_env(domain)
     ros_env.configure(os.environ, domain)
-    write_commands(config, run_dir, domain)
+    write_commands(config, domain)
 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -251,17 +252,17 @@ def main(argv: list[str] | None = None) -> int:
     # nodes' final counters while they stop.
     rclpy.init(args=["sm_launch"], signal_handler_options=SignalHandlerOptions.NO)
     obs = Observed()
-    observer = make_observer(obs, config["namespace"])
+    observer = make_observer(obs, config.namespace)
     procs: list[Proc] = []
     out = Outcome()
     t0 = time.monotonic()
     print(f"[sm-launch] run {run_dir}  domain {domain}  discovery {os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}"
-          f"  namespace {config['namespace']}  nodes {','.join(config['nodes'])}", flush=True)
+          f"  namespace {config.namespace}  nodes {','.join(config.nodes)}", flush=True)
     print(f"[sm-launch] to join this graph from another shell: {join_line(domain)}", flush=True)
     if robot:
         print(robot_graph_line(domain, exported, args.domain_id is not None), flush=True)
     try:
-        start_graph(config, run_dir, env, args, observer, obs, procs, stop, out)
+        start_graph(config, env, args, observer, obs, procs, stop, out)
         if not out.failed:
             watch(config, args, observer, obs, procs, stop, out, t0)
         if stop.requested:

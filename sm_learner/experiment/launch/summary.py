@@ -7,18 +7,19 @@ from pathlib import Path
 from typing import Any
 
 from .. import checks as launch_checks
+from .config import LaunchConfig
 from ..outputs import write_json
 from .observer import Observed, _fmt, q_unavailable, source_counters
 from .params import NODE_NAMES
 from .processes import Proc
 
 
-def write_outputs(config: dict[str, Any], run_dir: Path, obs: Observed, procs: list[Proc], status: str,
+def write_outputs(config: LaunchConfig, run_dir: Path, obs: Observed, procs: list[Proc], status: str,
                   failed: list[str], elapsed: float, stalled: str = "") -> dict[str, Any]:
     """summary.json (returned), metrics.csv and the plots of a finished run."""
     metrics_csv = write_metrics(run_dir, obs)
     plots = write_plots(config, run_dir, obs, metrics_csv)
-    bag_path = Path(config["_params"]["recorder"]["output"])
+    bag_path = Path(config.node_parameters()["recorder"]["output"])
     summary = build_summary(config, run_dir, obs, procs, status, failed, elapsed, stalled, bag_path)
     summary["paths"].update(metrics=str(metrics_csv), plots=plots)
     write_json(run_dir / "summary.json", summary, default=float)
@@ -38,14 +39,14 @@ def write_metrics(run_dir: Path, obs: Observed) -> Path:
     return metrics_csv
 
 
-def write_plots(config: dict[str, Any], run_dir: Path, obs: Observed, metrics_csv: Path) -> dict[str, str]:
+def write_plots(config: LaunchConfig, run_dir: Path, obs: Observed, metrics_csv: Path) -> dict[str, str]:
     """The curves and the probe grid's projection; a failure is reported, never loses the summary."""
     plots: dict[str, str] = {}
     try:
         from sm_learner.plots import plot_curves, plot_projection
         if obs.metrics:
             plots["curves"] = str(plot_curves(str(metrics_csv), run_dir / "curves.png",
-                                              title=f"{config['world']} {config['exploration']} seed {config['seed']}"))
+                                              title=f"{config.world} {config.exploration} seed {config.seed}"))
         if obs.encoding is not None and obs.positions is not None and len(obs.encoding) == len(obs.positions):
             plots["projection"] = str(plot_projection(obs.encoding, obs.positions, run_dir / "projection.png",
                                                       title="probe grid: h projected into P vs p"))
@@ -66,16 +67,16 @@ def bag_report(bag_path: Path) -> dict[str, Any]:
     return bag_info
 
 
-def build_summary(config: dict[str, Any], run_dir: Path, obs: Observed, procs: list[Proc], status: str,
+def build_summary(config: LaunchConfig, run_dir: Path, obs: Observed, procs: list[Proc], status: str,
                   failed: list[str], elapsed: float, stalled: str, bag_path: Path) -> dict[str, Any]:
     """Every check, the counters and the failure reasons; a failed check makes 'completed' 'incomplete'."""
     sim = source_counters(obs)
     rejected = {name: int(v.get("rejected", 0)) for name, v in obs.diagnostics.items()}
     final = dict(obs.metrics[-1]) if obs.metrics else {}
-    checkpoint_param = str(config["_params"]["learner"].get("checkpoint") or "")
-    present = config["nodes"] + config.get("remote_nodes", [])
-    checks = launch_checks.run_checks(present, final, len(obs.metrics), bag_path, obs.diagnostics,
-                                      config.get("namespace", "/"), tuple(config.get("remote_nodes", [])),
+    node_params = config.node_parameters()
+    checkpoint_param = str(node_params["learner"].get("checkpoint") or "")
+    checks = launch_checks.run_checks(config.present, final, len(obs.metrics), bag_path, obs.diagnostics,
+                                      config.namespace, config.remote_nodes,
                                       obs.at_recorder_stop)
     if status == "completed" and launch_checks.failed_checks(checks):
         status = "incomplete"  # it ran to the end, but a check failed: never reported as success
@@ -89,8 +90,8 @@ def build_summary(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
         "exit_codes": {p.name: p.popen.returncode for p in procs},
         "elapsed_s": round(elapsed, 2),
         "run_dir": str(run_dir),
-        "config": {k: v for k, v in config.items() if not k.startswith("_")},
-        "node_parameters": config["_params"],
+        "config": config.as_dict(),
+        "node_parameters": node_params,
         "final": {"step": int(final.get("step", obs.learner.get("step", 0))),
                   "loss": final.get("loss", obs.learner.get("loss")),
                   "Q_p": final.get("Q_p"), "Q_h": final.get("Q_h")},
@@ -110,10 +111,10 @@ def build_summary(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
                   "logs": {p.name: str(p.log) for p in procs}},
         "bag": bag_report(bag_path),
     }
-    if config.get("robot"):
+    if config.robot:
         summary["robot"] = robot_summary(config, sim)
         summary["robot"]["failure_reason"] = obs.fatal.get(NODE_NAMES["robot"], "")
-        if config.get("dry_run"):  # nothing reached the arm: not a completed run
+        if config.dry_run:  # nothing reached the arm: not a completed run
             printed = int(obs.diagnostics.get("sm_explorer", {}).get("sent_commands", 0))
             summary["dry_run"] = {"commands_printed": printed, "sent_to_arm": 0}
             if summary["status"] == "completed":
@@ -123,10 +124,10 @@ def build_summary(config: dict[str, Any], run_dir: Path, obs: Observed, procs: l
     return summary
 
 
-def robot_summary(config: dict[str, Any], sim: dict[str, float]) -> dict[str, Any]:
+def robot_summary(config: LaunchConfig, sim: dict[str, float]) -> dict[str, Any]:
     """The bridge's accounting: commands, samples, discarded pairs and rejected messages by reason."""
     by = lambda prefix: {k[len(prefix):]: int(v) for k, v in sim.items() if k.startswith(prefix) and v}  # noqa: E731
-    return {"config": config["robot"], "ground_truth": bool(config.get("ground_truth")),
+    return {"config": config.robot, "ground_truth": bool(config.ground_truth),
             "commands": int(sim.get("received_commands", 0)), "samples_ok": int(sim.get("samples_ok", 0)),
             "held_out": int(sim.get("held_out", 0)), "discarded_by_reason": by("discarded."),
             "failed_samples_by_reason": by("failed."), "rejected_messages_by_reason": by("rejected.")}
@@ -150,7 +151,7 @@ def final_report(summary: dict[str, Any]) -> str:
     return f"[sm-launch] {summary['status']}; checks: " + "; ".join(parts)
 
 
-def report(summary: dict[str, Any], config: dict[str, Any], run_dir: Path, failed: list[str]) -> None:
+def report(summary: dict[str, Any], config: LaunchConfig, run_dir: Path, failed: list[str]) -> None:
     f = summary["final"]
     q_text = ("Q unavailable (no ground truth)" if q_unavailable(config)
               else f"Q_p {_fmt(f['Q_p'])}  Q_h {_fmt(f['Q_h'])}")
