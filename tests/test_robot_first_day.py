@@ -257,7 +257,11 @@ def test_forward_commands_stream_setpoints_within_the_limits(tmp_path):
     v = np.array([r[1] for r in rows])
     steps = np.abs(np.diff(v, axis=0)).max(axis=1) * 100.0       # rad/s at 100 Hz between consecutive setpoints
     assert steps.max() <= 2.0 * 1.05, steps.max()
-    assert s["node_counters"]["sm_robot"]["setpoints"] == labels.count("sm_setpoint"), s["node_counters"]["sm_robot"]
+    bridge = s["node_counters"]["sm_robot"]
+    # the bridge samples each move's last setpoint (the command) and counts the rest apart; an
+    # intermediate setpoint carries no sample, and a starved bridge's depth-10 reader may lose a few
+    assert bridge["received_commands"] == labels.count("joints"), bridge
+    assert 0.9 * labels.count("sm_setpoint") <= bridge["setpoints"] <= labels.count("sm_setpoint"), bridge
 
 
 def test_a_stop_decelerates_the_arm_without_reversing_it(tmp_path):

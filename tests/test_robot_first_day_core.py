@@ -84,10 +84,14 @@ def test_a_controller_clock_stops_with_the_slider():
 def test_an_arm_that_does_not_move_after_a_command_is_named():
     w = MotionWatch([0.01, 0.01], NAMES)
     w.sent(3, [0.0, 0.0], [0.3, 0.0], duration=2.0, wall=0.0, controller_time=0.0)
-    assert w.observe([0.0, 0.0], wall=0.4, controller_time=0.4) == ""       # feedback latency
-    assert w.observe([0.002, 0.0], wall=0.8, controller_time=0.8) == ""     # half the move not due yet
-    why = w.observe([0.002, 0.0], wall=1.1, controller_time=1.1)
+    assert w.observe([0.0, 0.0], wall=1.5, controller_time=1.5) == ""       # feedback latency (a loaded chain lags)
+    assert w.observe([0.002, 0.0], wall=2.1, controller_time=0.8) == ""     # half the move not due yet
+    why = w.observe([0.002, 0.0], wall=2.2, controller_time=1.1)
     assert "did not move after command 3" in why and "protective" in why
+    # a backlogged bridge: its pose was already 1.5 s old when reported, so not yet evidence
+    w.sent(7, [0.0, 0.0], [0.3, 0.0], duration=0.1, wall=0.0, controller_time=0.0)
+    assert w.observe([0.0, 0.0], wall=3.0, controller_time=3.0, lag=1.5) == ""
+    assert "did not move after command 7" in w.observe([0.0, 0.0], wall=3.6, controller_time=3.6, lag=1.5)
     w.sent(4, [0.0, 0.0], [0.3, 0.0], duration=2.0, wall=2.0, controller_time=2.0)
     assert w.observe([0.05, 0.0], wall=3.5, controller_time=3.5) == ""      # it moves: fine
     w.sent(5, [0.0, 0.0], [0.02, 0.0], duration=1.0, wall=4.0, controller_time=4.0)
@@ -148,3 +152,15 @@ def test_the_refusals_fix_text_is_what_sm_launch_parses():
     from sm_learner.experiment.launch.cli import parse_param
     node, name, value = parse_param(FIX_OFF.split(" ", 1)[1])
     assert (node, name, value) == ("explorer", "controller_check", False)
+
+
+def test_a_backlogged_stream_reports_its_lag_apart_from_the_clock_offset():
+    """The bridge reports how far behind its latest joint state arrived (lag.joint_states): the
+    explorer's motion watch takes it off, so a starved bridge's stale pose pauses nothing."""
+    from sm_sim.robot.clock_watch import LatencyWatch
+    w = LatencyWatch()
+    for k in range(50):                                  # a clock 0.3 s off, read promptly
+        w.add(k * 10_000_000 + 300_000_000, k * 10_000_000)
+    assert w.latency_ns == 300_000_000 and w.lag_ns == 0
+    w.add(2_000_000_000, 500_000_000)                    # read 1.2 s later than the offset explains
+    assert w.latency_ns == 300_000_000 and w.lag_ns == 1_200_000_000

@@ -143,6 +143,12 @@ def test_quick_ablations_write_their_section_beside_the_grid(quick_run, tmp_path
     assert "ReLU, Glorot init (as SELU)" in section and "| noise 5 % |" in section
     assert "Q_p(MM) < Q_p(MTM) holds in none" in section      # 2 trials can never reach p < 0.01
     assert re.search(r"^Wall time of the run \(ablations\): ", md, re.M)
+    assert "Missing controls and ablations" not in md
+    # a partial section names what it lacks (a row left out is not a row that passed)
+    table = rp.schedule("quick")
+    partial = {k: v for k, v in rp.finished(table, out, 0).items() if k not in ("arm_noise5", "discrete_integer")}
+    md = rp.results_markdown(list(table.values()), partial, "quick", wall_s={}, out_dir=out)
+    assert "Missing controls and ablations (not run or not finished): discrete_integer, arm_noise5." in md
 
 
 def test_cli_alias_and_bad_case(tmp_path):

@@ -190,8 +190,10 @@ class ExplorerNode(SmNode):
             vel = [v.get(f"vel.{i}") for i in range(n)]
             if all(x is not None and math.isfinite(x) for x in pose):
                 ok_vel = all(x is not None and math.isfinite(x) for x in vel)
+                lag = v.get("lag.joint_states")      # how stale the bridge's latest pose is (a backlog)
                 self.commander.observe(np.asarray(pose, dtype=np.float64),
-                                       np.asarray(vel, dtype=np.float64) if ok_vel else None)
+                                       np.asarray(vel, dtype=np.float64) if ok_vel else None,
+                                       lag if lag is not None and math.isfinite(lag) and lag > 0 else 0.0)
             if not self.flow.in_flight:
                 self.commander.settled()
         if self.robot is not None and not self.dry_run and not self.done:

@@ -259,6 +259,7 @@ class RobotBridgeNode(SmNode):
         for stream, watch in p.latency.items():
             if watch.latency_ns is not None:
                 extra[f"latency.{stream}"] = watch.latency_ns * 1e-9
+                extra[f"lag.{stream}"] = watch.lag_ns * 1e-9   # the backlog behind the latest reading
         skew = p.skew_ns()
         if skew is not None:
             extra["clock_skew.sensation"] = skew * 1e-9

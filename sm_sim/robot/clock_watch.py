@@ -18,9 +18,10 @@ class LatencyWatch:
         self._q: collections.deque = collections.deque()   # (arrival, latency), latencies increasing
         self._first: Optional[int] = None
         self.baseline: Optional[int] = None
+        self.last: Optional[int] = None       # the latest arrival's latency
 
     def add(self, arrival_ns: int, stamp_ns: int) -> None:
-        lat = arrival_ns - stamp_ns
+        lat = self.last = arrival_ns - stamp_ns
         q = self._q
         while q and q[-1][1] >= lat:
             q.pop()
@@ -35,6 +36,12 @@ class LatencyWatch:
     @property
     def latency_ns(self) -> Optional[int]:
         return self._q[0][1] if self._q else None
+
+    @property
+    def lag_ns(self) -> Optional[int]:
+        """How far behind the stream's latest reading arrived, beyond the window's minimum latency
+        (a backlog: a starved reader takes a reliable stream late; the clock offset cancels)."""
+        return None if self.last is None or not self._q else max(0, self.last - self._q[0][1])
 
     def drift_ns(self) -> Optional[int]:
         if self.baseline is None or not self._q:

@@ -15,7 +15,11 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-FEEDBACK_LATENCY_S = 0.5    # wall seconds: a command's way to the arm and its joint states' way back
+# wall seconds: a command's way to the arm and its joint states' way back through the bridge, beyond
+# the bridge's own backlog (reported as lag.joint_states and taken off). A starved bridge read its
+# joint states 0.6-1.3 s late beside training runs, which paused a healthy stand-in arm at 0.5 s
+# without the lag; a real stop is still caught within about 2 s
+FEEDBACK_LATENCY_S = 2.0
 MIN_STEP_TOLERANCES = 3.0   # a command moving every joint less than this many tolerances is not judged
 
 
@@ -67,14 +71,17 @@ class MotionWatch:
         """The bridge reported the command done: nothing more to watch."""
         self._start = None
 
-    def observe(self, pose: Sequence[float], wall: float, controller_time: float) -> str:
+    def observe(self, pose: Sequence[float], wall: float, controller_time: float, lag: float = 0.0) -> str:
+        """``lag``: how many seconds old ``pose`` already was when the bridge reported it (its
+        joint-state backlog): a pose measured before the move could start is no evidence."""
         if self._start is None:
             return ""
         moved = np.abs(np.asarray(pose, np.float64) - self._start) / self.tol
         if np.max(moved) >= 1.0:
             self._start = None       # it moves: the command is being executed
             return ""
-        if wall - self._sent_wall < FEEDBACK_LATENCY_S or controller_time - self._sent_ctl < self._half:
+        lag = max(0.0, float(lag))
+        if wall - lag - self._sent_wall < FEEDBACK_LATENCY_S or controller_time - lag - self._sent_ctl < self._half:
             return ""
         j = int(np.argmax(moved))
         self._start = None

@@ -88,13 +88,14 @@ class RobotCommander:
             node.create_timer(1.0 / self.stream_rate, self.stream_tick)
 
     # ------------------------------------------------------------------ inputs
-    def observe(self, pose: np.ndarray, velocity: Optional[np.ndarray]) -> None:
-        """The arm's measured pose (and velocity, when the bridge knows it), from the bridge's status."""
+    def observe(self, pose: np.ndarray, velocity: Optional[np.ndarray], lag: float = 0.0) -> None:
+        """The arm's measured pose (and velocity, when the bridge knows it), from the bridge's status;
+        ``lag``: seconds the bridge's joint states are behind (its backlog), so the pose is that old."""
         self.pose, self.velocity, self.pose_at = pose, velocity, self.now()
         if self.start_checked:
             self.motion.observe(pose)
         now = self.now()
-        reason = self.watch.observe(pose, now, self.clock.advance(now))
+        reason = self.watch.observe(pose, now, self.clock.advance(now), lag)
         if reason:
             self.pause(reason, "no_motion")
 
