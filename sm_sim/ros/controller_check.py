@@ -17,6 +17,7 @@ from sm_sim.robot.controller import CONTROLLER_PARAMETERS, FIX_OFF, check_contro
 
 OWN = {"sm_robot", "sm_recorder", "sm_explorer", "sm_launch", "sm_foxglove"}
 LIFECYCLE_STATES = {0: "unknown", 1: "unconfigured", 2: "inactive", 3: "active", 4: "finalized"}
+SERVICES_SETTLE_S = 0.5   # a candidate's service list must hold still this long before it is asked
 
 
 def parameter_value(response: Any) -> Any:
@@ -49,10 +50,12 @@ class ControllerCheck:
             self.node.destroy_client(client)
         self.clients = []
         self._param_clients: dict[str, Any] = {}
+        self._state_clients: dict[str, Any] = {}
         self.first_seen: Optional[float] = None
         self.pending: dict[str, dict[str, Any]] = {}
         self.answers: dict[str, str] = {}
         self.controller: Optional[str] = None
+        self._services: dict[str, tuple[set, float]] = {}   # each candidate's services, since when
 
     def _candidates(self) -> list[tuple[str, str, str]]:
         out = []
@@ -72,13 +75,26 @@ class ControllerCheck:
             self.clients.append(client)
         if not client.service_is_ready():
             return           # asked again at the next poll (the service may still be discovered)
-        futures = {p: client.call_async(GetParameters.Request(names=[p])) for p in CONTROLLER_PARAMETERS}
+        # a node's services are discovered one by one: ask once its list has held still for
+        # SERVICES_SETTLE_S, so a lifecycle get_state discovered after get_parameters is not missed
         services = {s for s, _ in self.node.get_service_names_and_types_by_node(name, namespace)}
+        seen = self._services.get(full)
+        if seen is None or seen[0] != services:
+            self._services[full] = (services, time.monotonic())
+            return
+        if time.monotonic() - seen[1] < SERVICES_SETTLE_S:
+            return
+        state = None
         if f"{full}/get_state" in services:
-            state = self.node.create_client(GetState, f"{full}/get_state")
-            self.clients.append(state)
-            if state.service_is_ready():
-                futures["state"] = state.call_async(GetState.Request())
+            state = self._state_clients.get(full)
+            if state is None:
+                state = self._state_clients[full] = self.node.create_client(GetState, f"{full}/get_state")
+                self.clients.append(state)
+            if not state.service_is_ready():
+                return       # it is there but not matched yet: ask again at the next poll
+        futures = {p: client.call_async(GetParameters.Request(names=[p])) for p in CONTROLLER_PARAMETERS}
+        if state is not None:
+            futures["state"] = state.call_async(GetState.Request())
         self.pending[full] = futures
 
     def poll(self) -> Optional[str]:
