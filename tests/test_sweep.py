@@ -147,8 +147,10 @@ def test_quick_ablations_write_their_section_beside_the_grid(quick_run, tmp_path
     # a partial section names what it lacks (a row left out is not a row that passed)
     table = rp.schedule("quick")
     partial = {k: v for k, v in rp.finished(table, out, 0).items() if k not in ("arm_noise5", "discrete_integer")}
+    partial["arm_open"] = {**partial["arm_open"], "regimes": {r: v for r, v in partial["arm_open"]["regimes"].items()
+                                                               if r != "MMT"}}     # one part not finished
     md = rp.results_markdown(list(table.values()), partial, "quick", wall_s={}, out_dir=out)
-    assert "Missing controls and ablations (not run or not finished): discrete_integer, arm_noise5." in md
+    assert "Missing controls and ablations (not run or not finished): arm_open, discrete_integer, arm_noise5." in md
 
 
 def test_cli_alias_and_bad_case(tmp_path):

@@ -97,7 +97,8 @@ def results_markdown(cases: list[Case], results: dict[str, dict], mode: str, alp
     ablations = [c for c in cases if c.group == "ablation" and c.name in results]
     if ablations:
         lines += ablation_section(results, alpha, out_dir)
-        missing = [c.name for c in cases if c.group == "ablation" and c.name not in results]
+        missing = [c.name for c in cases if c.group == "ablation"
+                   and set(results.get(c.name, {}).get("regimes", {})) != set(c.regimes)]
         if missing:   # a partial section says what it lacks: a missing row is not a passing one
             lines += [f"Missing controls and ablations (not run or not finished): {', '.join(missing)}.", ""]
     return "\n".join(lines)
