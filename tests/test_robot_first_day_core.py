@@ -164,3 +164,6 @@ def test_a_backlogged_stream_reports_its_lag_apart_from_the_clock_offset():
     assert w.latency_ns == 300_000_000 and w.lag_ns == 0
     w.add(2_000_000_000, 500_000_000)                    # read 1.2 s later than the offset explains
     assert w.latency_ns == 300_000_000 and w.lag_ns == 1_200_000_000
+    for k in range(1500):                                # a backlog longer than the 10 s window
+        w.add(3_000_000_000 + k * 10_000_000 + 900_000_000, 3_000_000_000 + k * 10_000_000)
+    assert w.latency_ns == 900_000_000 and w.floor == 300_000_000   # the skew check reads the floor

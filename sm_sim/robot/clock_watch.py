@@ -19,9 +19,11 @@ class LatencyWatch:
         self._first: Optional[int] = None
         self.baseline: Optional[int] = None
         self.last: Optional[int] = None       # the latest arrival's latency
+        self.floor: Optional[int] = None      # the least latency ever seen (a backlog never lowers it)
 
     def add(self, arrival_ns: int, stamp_ns: int) -> None:
         lat = self.last = arrival_ns - stamp_ns
+        self.floor = lat if self.floor is None else min(self.floor, lat)
         q = self._q
         while q and q[-1][1] >= lat:
             q.pop()

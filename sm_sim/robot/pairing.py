@@ -171,8 +171,11 @@ class Pairer:
 
     def skew_ns(self, stream: str = "sensation") -> Optional[int]:
         """How much later a stream's stamps are than the joint states' clock would put them (ns;
-        positive: its clock runs behind), from the two latencies; None until both are known."""
-        a, b = self.latency[stream].latency_ns, self.latency["joint_states"].latency_ns
+        positive: its clock runs behind), from the two latencies; None until both are known. The
+        joint states' side is the least latency ever seen: a starved bridge reads that reliable
+        stream late for longer than the window, and the backlog must not look like a sensor clock
+        ahead (a joint clock stepping behind is then not seen here; the drift warning names it)."""
+        a, b = self.latency[stream].latency_ns, self.latency["joint_states"].floor
         return None if a is None or b is None else a - b
 
     def diagnosis(self) -> str:
@@ -358,7 +361,7 @@ class Pairer:
         if skew is None:
             return "", ""
         lat = (f"latency arrival - stamp: {stream} {self.latency[stream].latency_ns * 1e-9:.3f} s, joint "
-               f"states {self.latency['joint_states'].latency_ns * 1e-9:.3f} s")
+               f"states {self.latency['joint_states'].floor * 1e-9:.3f} s, the least seen")
         if skew < -self.max_skew_ns:
             return "clock_skew", (f"the {stream} stamps are {-skew * 1e-9:.3f} s ahead of the joint states' ({lat}; "
                                   f"clock.max_skew={self.cfg.max_skew:g} s)")
