@@ -185,3 +185,14 @@ def test_a_part_child_never_starts_children_of_its_own(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "child processes" not in r.stderr, r.stderr
     assert (tmp_path / "discrete" / rp.RESULT.format("MTM")).exists()
+
+
+def test_parts_are_scheduled_longest_first_ties_in_case_order():
+    from sm_learner.experiment.reproduce.cases import longest_first, schedule, select
+    units = [u for c in select(schedule("full", None, 1.0), ["ablations"]) for u in c.parts()]
+    order = longest_first(units)
+    work = [u.steps * u.trials for u in order]
+    assert work == sorted(work, reverse=True) and sorted(map(id, order)) == sorted(map(id, units))
+    assert order[0].name == "arm_long"               # the 8x run first, not alone at the end
+    same = [(u.name, u.tag) for u in order if u.steps * u.trials == work[-1]]
+    assert same == [(u.name, u.tag) for u in units if u.steps * u.trials == work[-1]]

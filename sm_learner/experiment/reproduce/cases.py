@@ -165,6 +165,13 @@ def ablation_cases(mode: str, trials: int | None, scale: float) -> list[Case]:
     return cases
 
 
+def longest_first(units: list[Case]) -> list[Case]:
+    """The parts by their training work (steps x trials), largest first, ties in the given order:
+    with a few workers, a long part started last would otherwise run alone at the end (the 8x long
+    run took an hour beside parts of seven minutes)."""
+    return sorted(units, key=lambda c: -c.steps * c.trials)
+
+
 GROUPS = ("main", "ablations", "all")
 
 

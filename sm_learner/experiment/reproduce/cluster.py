@@ -21,6 +21,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from .cases import longest_first
 from .part import load_result
 
 
@@ -71,7 +72,7 @@ def run_parts(units: list, out: Path, seed: int, progress, device: str | None, r
     """Run every unfinished part on the Ray cluster at ``address`` ("local": start one here) and
     write each part's files under ``out`` as it finishes. A failed part fails the run, naming it."""
     ray = _import_ray()
-    pending = [u for u in units if not (resume and _finished(u, out, seed))]
+    pending = longest_first([u for u in units if not (resume and _finished(u, out, seed))])
     if not pending:
         return
     started_here = not ray.is_initialized()

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from sm_msgs_py import signals
 
-from .cases import Case
+from .cases import Case, longest_first
 
 
 @dataclass(frozen=True)
@@ -56,9 +56,10 @@ def default_jobs() -> int:
 
 
 def run_children(units: list[Case], opts: Options) -> None:
-    """Run the parts in up to ``opts.jobs`` child processes; a failed child fails the run, naming
-    its part; a stop request (Ctrl-C) is passed on to the children, which keep their checkpoints."""
-    pending, running, failed = list(units), {}, []
+    """Run the parts in up to ``opts.jobs`` child processes, the longest first; a failed child fails
+    the run, naming its part; a stop request (Ctrl-C) is passed on to the children, which keep their
+    checkpoints."""
+    pending, running, failed = longest_first(units), {}, []
     try:
         while pending or running:
             while pending and len(running) < opts.jobs:
