@@ -58,6 +58,16 @@ def summary_of(run_dir):
     return json.loads((run_dir / "summary.json").read_text())
 
 
+def finished_run(tmp_path, config, *args):
+    """Launch a robot run, wait for it to end on its own and reap it: (exit code, summary, log text)."""
+    p, run_dir, log, _ = launch(tmp_path, config, *args)
+    try:
+        rc = p.wait(timeout=300)
+    finally:
+        reap([p])
+    return rc, summary_of(run_dir), log.read_text()
+
+
 # ------------------------------------------------------------------------------ the controller check
 def _spin_check(nodes, check, timeout=30.0):
     from rclpy.executors import SingleThreadedExecutor
@@ -139,14 +149,8 @@ def test_an_inactive_controller_that_shows_its_state_is_refused_before_any_comma
     """Loaded inactive, as ur_robot_driver loads its trajectory controller, and offering the
     lifecycle get_state service: the check reads the state and refuses; nothing is sent."""
     config = robot_config(tmp_path)
-    p, run_dir, log, _ = launch(tmp_path, config, "--transitions", "5", "-p", "fake_arm.lifecycle_services=true",
-                                "-p", "fake_arm.start_inactive=true")
-    try:
-        rc = p.wait(timeout=300)
-    finally:
-        reap([p])
-    text = log.read_text()
-    s = summary_of(run_dir)
+    rc, s, text = finished_run(tmp_path, config, "--transitions", "5", "-p", "fake_arm.lifecycle_services=true",
+                               "-p", "fake_arm.start_inactive=true")
     assert rc == 1 and s["exit_codes"]["explorer"] == 2, text[-3000:]
     assert "lifecycle state 'inactive'" in s["failure_reasons"]["explorer"], s["failure_reasons"]
     assert s["node_counters"]["sm_fake_arm"]["dropped_commands"] == 0 and s["robot"]["commands"] == 0
@@ -209,13 +213,8 @@ def test_a_low_speed_slider_stretches_the_waits_instead_of_failing_every_sample(
     the controller's time and the run completes."""
     config = robot_config(tmp_path, maxv=100.0, tfs=0.3, timeout=0.8,
                           safety="safety: {speed_scaling: /speed_scaling_state_broadcaster/speed_scaling}")
-    p, run_dir, log, _ = launch(tmp_path, config, "--transitions", "4", "-p", "fake_arm.speed_scaling=0.25")
-    try:
-        rc = p.wait(timeout=300)
-    finally:
-        reap([p])
-    s = summary_of(run_dir)
-    assert rc == 0 and s["status"] == "completed", log.read_text()[-3000:]
+    rc, s, log = finished_run(tmp_path, config, "--transitions", "4", "-p", "fake_arm.speed_scaling=0.25")
+    assert rc == 0 and s["status"] == "completed", log[-3000:]
     assert s["robot"]["failed_samples_by_reason"] == {}, s["robot"]
     assert s["node_counters"]["sm_robot"]["speed_scaling"] == pytest.approx(0.25)
 
@@ -307,13 +306,8 @@ def test_a_whole_stillness_run_pairs_the_arms_rests(tmp_path):
     config = robot_config(tmp_path, extra="segmentation: stillness\n")
     text = config.read_text().replace("settle_time: 0.002", "settle_time: 0.05")
     config.write_text(text)
-    p, run_dir, log, _ = launch(tmp_path, config, "--transitions", "6", "-p", "fake_arm.move_time=0.05")
-    try:
-        rc = p.wait(timeout=300)
-    finally:
-        reap([p])
-    s = summary_of(run_dir)
-    assert rc == 0 and s["status"] == "completed" and s["transitions"]["collected"] >= 6, log.read_text()[-3000:]
+    rc, s, log = finished_run(tmp_path, config, "--transitions", "6", "-p", "fake_arm.move_time=0.05")
+    assert rc == 0 and s["status"] == "completed" and s["transitions"]["collected"] >= 6, log[-3000:]
     assert s["node_counters"]["sm_robot"]["rests"] >= 12
 
 
