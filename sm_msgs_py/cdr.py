@@ -214,9 +214,24 @@ def _header(buf: bytes) -> tuple[int, str, int]:
     return sec * 1_000_000_000 + nanosec, frame, pos
 
 
+_last_names: list = [-1, b"", [], 0]      # the last JointState's names: where they began, their bytes, the list, where they ended
+
+
+def _names(buf: bytes, pos: int) -> tuple[list, int]:
+    """A JointState's names; a driver sends the same ones every time, so the last message's bytes
+    are compared first (one C-level compare instead of a string per joint). A copy of the list:
+    callers may keep or change theirs."""
+    start, raw, names, end = _last_names
+    if start == pos and buf.startswith(raw, pos):
+        return list(names), end
+    names, end = _strings(buf, pos)
+    _last_names[:] = [pos, bytes(buf[pos:end]), names, end]
+    return list(names), end
+
+
 def _read_joint_state(buf: bytes) -> JointStateData:
     stamp, frame, pos = _header(buf)
-    name, pos = _strings(buf, pos)
+    name, pos = _names(buf, pos)
     position, pos = _array(buf, pos, "<f8", 8)
     velocity, pos = _array(buf, pos, "<f8", 8)
     effort, pos = _array(buf, pos, "<f8", 8)

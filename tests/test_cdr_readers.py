@@ -47,6 +47,20 @@ def test_joint_state_reads_as_rclpy_reads_it(s, ns, f, name, position, velocity,
 
 
 @SETTINGS
+@given(st.lists(st.sampled_from([["j1", "j2"], ["j1", "j2", "j3"], ["j1", "j2x"], ["j1"], [], ["j1", "j2"]]),
+                min_size=2, max_size=8), st.lists(frame, min_size=8, max_size=8))
+def test_a_stream_of_joint_states_reads_each_names_as_rclpy_does(sequence, frames):
+    """The reader keeps the last message's names to compare the next one's bytes with: names that
+    repeat, change, share a prefix or move (another frame id) each still read as rclpy reads them,
+    and a caller changing its list does not change the next message's."""
+    for names_, f in zip(sequence, frames):
+        raw = cdr.serialize(header(JointState(name=names_, position=array.array("d", [0.5] * len(names_))), 1, 2, f))
+        got = cdr.read(raw, "sensor_msgs/msg/JointState")
+        assert got.name == list(deserialize_message(raw, JointState).name)
+        got.name.append("changed by the caller")
+
+
+@SETTINGS
 @given(sec, nanosec, frame, st.lists(st.floats(width=32), min_size=7, max_size=7), floats, floats)
 def test_laser_scan_reads_as_rclpy_reads_it(s, ns, f, seven, ranges, intensities):
     msg = header(LaserScan(ranges=array.array("f", ranges), intensities=array.array("f", intensities)), s, ns, f)

@@ -3,16 +3,21 @@ order (what ``ros2 bag record --max-bag-size`` leaves)."""
 from __future__ import annotations
 
 import heapq
+import io
 import logging
 import os
+import struct
 import warnings
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Optional
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Channel, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from .errors import BagFormatError, BagNotFoundError
@@ -20,6 +25,57 @@ from .folder import bag_files
 from .types import _absolute, message_class
 
 log = logging.getLogger("sm_msgs_py.bag")
+
+_RECORD = struct.Struct("<BQ")           # opcode, length
+_MESSAGE = struct.Struct("<HIQQ")        # channel id, sequence, log time, publish time
+_CHUNK = struct.Struct("<QQQII")         # start, end, uncompressed size, uncompressed CRC, compression's length
+_U32, _U64 = struct.Struct("<I"), struct.Struct("<Q")
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def _chunk_data(body: bytes) -> bytes:
+    """A chunk record's records, decompressed and checked against its CRC (mcap's rules)."""
+    start, _, size, want_crc, n = _CHUNK.unpack_from(body)
+    compression = body[32:32 + n].decode()
+    (length,) = _U64.unpack_from(body, 32 + n)
+    data = memoryview(body)[40 + n:40 + n + length]
+    if len(data) < length:
+        raise McapError(f"chunk at log time {start}: {length} bytes of records declared, {len(data)} there")
+    if compression == "zstd":
+        import zstandard
+        data = zstandard.decompress(data, size)
+    elif compression == "lz4":
+        import lz4.frame
+        data = lz4.frame.decompress(data)
+    elif compression == "":
+        data = bytes(data)
+    else:
+        raise McapError(f"chunk at log time {start}: compression {compression!r} is not supported")
+    if want_crc != 0 and zlib.crc32(data) != want_crc:
+        raise McapError(f"chunk at log time {start}: CRC {zlib.crc32(data):#010x}, the chunk says {want_crc:#010x}")
+    return data
+
+
+def _chunk_records(body: bytes) -> Iterator:
+    """A chunk's schemas and channels (mcap's records) and its messages as plain tuples
+    (channel id, log time, publish time, payload)."""
+    data = _chunk_data(body)
+    pos, end = 0, len(data)
+    record, message = _RECORD.unpack_from, _MESSAGE.unpack_from
+    while pos < end:
+        if pos + 9 > end:
+            raise McapError(f"a chunk's record header cut at byte {pos} of {end}")
+        opcode, length = record(data, pos)
+        start, pos = pos + 9, pos + 9 + length
+        if pos > end:
+            raise McapError(f"a chunk's record of {length} bytes at byte {start - 9} runs past its end ({end} bytes)")
+        if opcode == Opcode.MESSAGE:
+            cid, _, log_time, publish_time = message(data, start)
+            yield cid, log_time, publish_time, data[start + 22:pos]
+        elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
+            stream = ReadDataStream(io.BytesIO(data[start:pos]))
+            yield Channel.read(stream) if opcode == Opcode.CHANNEL else Schema.read(stream)
+
 
 class BagDamagedWarning(UserWarning):
     """A bag was truncated or corrupt; the messages before the damage were still returned."""
@@ -190,40 +246,39 @@ class BagReader:
             from rclpy.serialization import deserialize_message
         try:
             with open(self.path, "rb") as f:
-                reader = StreamReader(f, validate_crcs=True, record_size_limit=self._size_limit())
-                for rec in reader.records:
-                    if isinstance(rec, Schema):
-                        schemas[rec.id] = rec
-                    elif isinstance(rec, Channel):
-                        channels[rec.id] = rec
-                    elif isinstance(rec, Message):
-                        ch = channels.get(rec.channel_id)
+                for rec in self._records(f):
+                    if type(rec) is tuple:
+                        cid, log_time, publish_time, payload = rec
+                        ch = channels.get(cid)
                         if ch is None:
-                            raise McapError(f"message on unknown channel {rec.channel_id}")
+                            raise McapError(f"message on unknown channel {cid}")
                         if wanted is not None and ch.topic not in wanted:
                             continue
                         schema = schemas.get(ch.schema_id)
                         type_name = schema.name if schema is not None else ""
-                        payload: Any = rec.data
                         if decode:
-                            if rec.channel_id not in classes:
+                            if cid not in classes:
                                 try:
-                                    classes[rec.channel_id] = message_class(type_name)
+                                    classes[cid] = message_class(type_name)
                                 except Exception:  # noqa: BLE001
-                                    classes[rec.channel_id] = None
-                            cls = classes[rec.channel_id]
+                                    classes[cid] = None
+                            cls = classes[cid]
                             try:
                                 if cls is None:
                                     raise TypeError(f"no message class for {type_name!r}")
-                                payload = deserialize_message(rec.data, cls)
+                                payload = deserialize_message(payload, cls)
                             except Exception as exc:  # noqa: BLE001
                                 scan.skipped_undecodable += 1
-                                warnings.warn(f"{self.path}: message on {ch.topic} at {rec.log_time} not "
+                                warnings.warn(f"{self.path}: message on {ch.topic} at {log_time} not "
                                               f"decodable as {type_name}: {exc}", BagDamagedWarning, stacklevel=2)
                                 continue
                         scan.yielded += 1
                         scan.per_topic[ch.topic] = scan.per_topic.get(ch.topic, 0) + 1
-                        yield BagMessage(ch.topic, type_name, rec.log_time, payload, rec.publish_time)
+                        yield BagMessage(ch.topic, type_name, log_time, payload, publish_time)
+                    elif isinstance(rec, Schema):
+                        schemas[rec.id] = rec
+                    elif isinstance(rec, Channel):
+                        channels[rec.id] = rec
         except GeneratorExit:
             raise
         except Exception as exc:  # noqa: BLE001 - damage: keep what was read, say what happened
@@ -234,6 +289,49 @@ class BagReader:
             msg = f"{self.path}: damaged bag ({scan.error}) after {scan.yielded} intact message(s){more}"
             log.warning(msg)
             warnings.warn(msg, BagDamagedWarning, stacklevel=2)
+
+    def _records(self, f) -> Iterator:
+        """Schemas, channels and messages (as (channel id, log time, publish time, payload)) in
+        file order, up to the data section's end, every CRC checked as mcap's stream reader checks
+        them; read here record by record (mcap's reader parses every message index entry and builds
+        each message through a stream object: most of the offline pairing's reading time)."""
+        limit = self._size_limit()
+        magic = f.read(len(MAGIC))
+        if magic != MAGIC:
+            raise McapError(f"not an MCAP file (starts with {magic[:8]!r})")
+        crc = zlib.crc32(magic)
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                raise McapError(f"the file ends inside a record header at byte {f.tell() - len(head)}")
+            opcode, length = _RECORD.unpack(head)
+            if length > limit:
+                raise McapError(f"record of opcode {opcode:#x} at byte {f.tell() - 9} claims {length} bytes, "
+                                f"more than the file")
+            body = f.read(length)
+            if len(body) < length:
+                raise McapError(f"the file ends inside a record of {length} bytes at byte {f.tell() - len(body) - 9}")
+            if opcode == Opcode.FOOTER:      # the summary read to its end: a cut file is damaged
+                if f.read(len(MAGIC)) != MAGIC:
+                    raise McapError("the file ends before its closing magic")
+                return
+            if crc is None:                  # in the summary section: nothing more to yield
+                continue
+            if opcode == Opcode.DATA_END:
+                (data_crc,) = _U32.unpack_from(body)
+                if data_crc and data_crc != crc:
+                    raise McapError(f"data section CRC {crc:#010x}, the file says {data_crc:#010x}")
+                crc = None
+                continue
+            crc = zlib.crc32(body, zlib.crc32(head, crc))
+            if opcode == Opcode.CHUNK:
+                yield from _chunk_records(body)
+            elif opcode == Opcode.MESSAGE:
+                cid, _, log_time, publish_time = _MESSAGE.unpack_from(body)
+                yield cid, log_time, publish_time, body[22:]
+            elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
+                stream = ReadDataStream(io.BytesIO(body))
+                yield Channel.read(stream) if opcode == Opcode.CHANNEL else Schema.read(stream)
 
     def __iter__(self) -> Iterator[BagMessage]:
         return self.messages()
