@@ -26,10 +26,13 @@ def test_final_counters_reach_a_reader_that_matched_only_after_the_stop(tmp_path
     node = None
     try:
         assert wait_for(lambda: "simulator" in log.read_text() and "INFO" in log.read_text(), 60), log.read_text()
+        # the launcher's observer exists (its participant discovered, as a launcher's is) but reads
+        # /diagnostics only after the stop: on a loaded machine, starting rclpy after the stop took
+        # longer than the node's 3 s wait
+        rclpy.init()
+        node = rclpy.create_node(graph.LAUNCHER)
         proc.send_signal(signal.SIGINT)          # stopped before anyone listened to /diagnostics
         assert wait_for(lambda: "waiting up to 3 s for the launcher's /diagnostics reader" in log.read_text(), 30), log.read_text()
-        rclpy.init()
-        node = rclpy.create_node(graph.LAUNCHER)          # the launcher's observer, late
         finals: list = []
 
         def on_diag(msg: DiagnosticArray) -> None:
