@@ -92,6 +92,10 @@ def test_an_arm_that_does_not_move_after_a_command_is_named():
     w.sent(7, [0.0, 0.0], [0.3, 0.0], duration=0.1, wall=0.0, controller_time=0.0)
     assert w.observe([0.0, 0.0], wall=3.0, controller_time=3.0, lag=1.5) == ""
     assert "did not move after command 7" in w.observe([0.0, 0.0], wall=3.6, controller_time=3.6, lag=1.5)
+    # a "lag" of a minute is a clock that stepped, not a backlog: the watch still judges, after 10 s
+    w.sent(8, [0.0, 0.0], [0.3, 0.0], duration=0.1, wall=0.0, controller_time=0.0)
+    assert w.observe([0.0, 0.0], wall=11.5, controller_time=11.5, lag=60.0) == ""
+    assert "did not move after command 8" in w.observe([0.0, 0.0], wall=12.1, controller_time=12.1, lag=60.0)
     w.sent(4, [0.0, 0.0], [0.3, 0.0], duration=2.0, wall=2.0, controller_time=2.0)
     assert w.observe([0.05, 0.0], wall=3.5, controller_time=3.5) == ""      # it moves: fine
     w.sent(5, [0.0, 0.0], [0.02, 0.0], duration=1.0, wall=4.0, controller_time=4.0)
@@ -167,3 +171,4 @@ def test_a_backlogged_stream_reports_its_lag_apart_from_the_clock_offset():
     for k in range(1500):                                # a backlog longer than the 10 s window
         w.add(3_000_000_000 + k * 10_000_000 + 900_000_000, 3_000_000_000 + k * 10_000_000)
     assert w.latency_ns == 900_000_000 and w.floor == 300_000_000   # the skew check reads the floor
+    assert w.lag_ns == 600_000_000          # and so does the lag: a backlog that outlasts the window is one

@@ -41,9 +41,11 @@ class LatencyWatch:
 
     @property
     def lag_ns(self) -> Optional[int]:
-        """How far behind the stream's latest reading arrived, beyond the window's minimum latency
-        (a backlog: a starved reader takes a reliable stream late; the clock offset cancels)."""
-        return None if self.last is None or not self._q else max(0, self.last - self._q[0][1])
+        """How far behind the stream's latest reading arrived, beyond the least latency ever seen
+        (a backlog: a starved reader takes a reliable stream late; the clock offset cancels). The
+        floor, not the window's minimum: a starved bridge's backlog grew from 1.3 to 2.4 s over
+        more than the 10 s window, the window's minimum rose with it and the lag read ~0."""
+        return None if self.last is None or self.floor is None else max(0, self.last - self.floor)
 
     def drift_ns(self) -> Optional[int]:
         if self.baseline is None or not self._q:

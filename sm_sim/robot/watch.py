@@ -20,6 +20,7 @@ import numpy as np
 # joint states 0.6-1.3 s late beside training runs, which paused a healthy stand-in arm at 0.5 s
 # without the lag; a real stop is still caught within about 2 s
 FEEDBACK_LATENCY_S = 2.0
+MAX_BACKLOG_S = 10.0        # a larger "lag" is taken for a clock that stepped, not a backlog: the watch still judges
 MIN_STEP_TOLERANCES = 3.0   # a command moving every joint less than this many tolerances is not judged
 
 
@@ -80,7 +81,7 @@ class MotionWatch:
         if np.max(moved) >= 1.0:
             self._start = None       # it moves: the command is being executed
             return ""
-        lag = max(0.0, float(lag))
+        lag = min(max(0.0, float(lag)), MAX_BACKLOG_S)
         if wall - lag - self._sent_wall < FEEDBACK_LATENCY_S or controller_time - lag - self._sent_ctl < self._half:
             return ""
         j = int(np.argmax(moved))
