@@ -185,6 +185,16 @@ def test_a_part_child_never_starts_children_of_its_own(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "child processes" not in r.stderr, r.stderr
     assert (tmp_path / "discrete" / rp.RESULT.format("MTM")).exists()
+    # the parent then starts no child for it (each took ~25 s to import and find its part done)
+    from sm_learner.experiment.reproduce.parallel import run_children
+
+    class Recording(rp.Options):
+        def part_command(self, c):
+            started.append(c.name)
+            return super().part_command(c)
+    started: list = []
+    run_children([case], Recording(out=tmp_path, mode="quick", jobs=2))
+    assert started == []
 
 
 def test_parts_are_scheduled_longest_first_ties_in_case_order():

@@ -14,6 +14,7 @@ from pathlib import Path
 from sm_msgs_py import signals
 
 from .cases import Case, longest_first
+from .part import load_result
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,9 @@ def run_children(units: list[Case], opts: Options) -> None:
     """Run the parts in up to ``opts.jobs`` child processes, the longest first; a failed child fails
     the run, naming its part; a stop request (Ctrl-C) is passed on to the children, which keep their
     checkpoints."""
-    pending, running, failed = longest_first(units), {}, []
+    # a finished part is not started again (its child took ~25 s to import and find it done)
+    todo = [u for u in units if not (opts.resume and load_result(u, opts.out, opts.seed) is not None)]
+    pending, running, failed = longest_first(todo), {}, []
     try:
         while pending or running:
             while pending and len(running) < opts.jobs:
