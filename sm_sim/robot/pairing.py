@@ -428,44 +428,15 @@ class Pairer:
             return
         s = self._sample
         if s.sensation is None:
-            if not self._sens:
-                return
-            reason, detail = self._skewed("sensation")
-            if reason:
-                self._fail(reason, detail)
-                return
-            if not self.segmentation.reading_ok(self._sens, s.settled_stamp_ns, "sensation"):
-                return
-            hit = self._sens.take(s.settled_stamp_ns)
+            hit = self._take(self._sens, "sensation", "sensation")
             if hit is None:
                 return
-            values = hit.values
-            if isinstance(values, RawImage):
-                try:
-                    values = values.decode()
-                except ValueError as exc:
-                    self.rejected["invalid_reading"] += 1
-                    self._fail("invalid_reading", str(exc))
-                    return
-                if values.size != self.cfg.sensation_size or not np.all(np.isfinite(values)):
-                    self.rejected["invalid_reading"] += 1
-                    self._fail("invalid_reading", f"image of {values.size} values: sensation.size="
-                                                  f"{self.cfg.sensation_size}")
-                    return
+            values = self._decoded(hit.values)
             if values is None:
-                self._fail("invalid_reading", "the first reading after settling was invalid")
                 return
             s.sensation, s.sensation_stamp_ns = values, hit.stamp_ns
         if self.gt_dims and s.ground_truth is None:
-            if not self._gt:
-                return
-            reason, detail = self._skewed("ground_truth")
-            if reason:
-                self._fail(reason, detail)
-                return
-            if not self.segmentation.reading_ok(self._gt, s.settled_stamp_ns, "ground truth"):
-                return
-            hit = self._gt.take(s.settled_stamp_ns)
+            hit = self._take(self._gt, "ground_truth", "ground truth")
             if hit is None:
                 return
             if hit.values is None:
@@ -476,6 +447,38 @@ class Pairer:
         self.consecutive_failures = 0
         self.recent_failures.clear()
         self._finish()
+
+    def _take(self, buf: ReadingBuffer, stream: str, what: str) -> Optional[Stamped]:
+        """The waiting sample's reading from one stream: the first stamped at or after settling, or
+        None while there is none yet, or when the stream's clock disagrees (the sample then fails)."""
+        if not buf:
+            return None
+        reason, detail = self._skewed(stream)
+        if reason:
+            self._fail(reason, detail)
+            return None
+        if not self.segmentation.reading_ok(buf, self._sample.settled_stamp_ns, what):
+            return None
+        return buf.take(self._sample.settled_stamp_ns)
+
+    def _decoded(self, values: SensationValue) -> Optional[np.ndarray]:
+        """A taken sensation's values (an image decoded now), or None when it is unusable: the
+        sample fails, naming why."""
+        if isinstance(values, RawImage):
+            try:
+                values = values.decode()
+            except ValueError as exc:
+                self.rejected["invalid_reading"] += 1
+                self._fail("invalid_reading", str(exc))
+                return None
+            if values.size != self.cfg.sensation_size or not np.all(np.isfinite(values)):
+                self.rejected["invalid_reading"] += 1
+                self._fail("invalid_reading", f"image of {values.size} values: sensation.size="
+                                              f"{self.cfg.sensation_size}")
+                return None
+        if values is None:
+            self._fail("invalid_reading", "the first reading after settling was invalid")
+        return values
 
     def _fail(self, reason: str, detail: str = "") -> None:
         self._sample.failure = reason
