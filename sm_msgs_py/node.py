@@ -56,6 +56,9 @@ from .reliability import SequenceTracker, topic_key  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 
 
+# what rmw reports for a node until its participant's discovery info (its node names) arrives
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+
 class ParameterError(ValueError):
     """A node parameter with an impossible value; the message names node, parameter and value."""
 
@@ -352,6 +355,9 @@ class SmNode(Node):
         names = []
         for info in infos:
             gid = bytes(info.endpoint_gid).hex()[:24]
+            if info.node_name == UNKNOWN_NODE_NAME:   # its endpoint is discovered before its node's name
+                names.append(f"a node whose name is not discovered yet (gid {gid})")
+                continue
             ns = info.node_namespace.rstrip("/")
             names.append(f"{ns}/{info.node_name} (gid {gid})")
         return ", ".join(names) or "none"

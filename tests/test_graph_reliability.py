@@ -190,7 +190,9 @@ def test_faults_leave_every_node_running_and_the_run_honest(tmp_path, ros_node):
         assert spin_until(ros_node, lambda: len(metrics) >= n + 2 and all(
             np.isfinite(m["Q_p"]) and np.isfinite(m["Q_h"]) for m in metrics[-2:]), 120), (metrics[-3:], logs())
         assert "conflicts with the one accepted first" in (tmp_path / "learner.log").read_text()
-        assert "foreign_node (gid" in (tmp_path / "learner.log").read_text()
+        # named, or (on a loaded machine its name can arrive after its first message) said to be unnamed yet
+        text = (tmp_path / "learner.log").read_text()
+        assert "foreign_node (gid" in text or "a node whose name is not discovered yet (gid" in text, text
         # a restarted simulator: the explorer's flow control rebases and exploring goes on
         procs["simulator"].send_signal(_signal.SIGKILL)
         procs["simulator"].wait(timeout=30)
