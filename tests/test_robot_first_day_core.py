@@ -7,7 +7,8 @@ import pytest
 
 from sm_sim.robot import Pairer, RobotConfigError
 from sm_sim.robot.controller import FIX_OFF, check_controller
-from sm_sim.robot.motion import setpoints, stop_move
+from sm_sim.robot.motion import setpoints
+from sm_sim.robot.stop import stop_move
 from sm_sim.robot.failures import FIXES
 from sm_sim.robot.watch import ControllerClock, MotionWatch
 from test_robot_pairing import MS, NAMES, TARGETS, RealArm, _assert_no_mispairing, config

@@ -659,7 +659,7 @@ def test_the_stand_in_joins_a_new_point_from_its_velocity_as_a_controller_does()
     moving at 0.3 rad/s, runs on past it and comes back (a joint_trajectory_controller splines from
     its current velocity). The new stop (stop_move: from the measured velocity, within the limits)
     never reverses."""
-    from sm_sim.robot.motion import stop_move
+    from sm_sim.robot.stop import stop_move
     old, new = ArmMotion(np.zeros(1), 0.1), ArmMotion(np.zeros(1), 0.1)
     for m in (old, new):
         m.command(np.array([1.0]), now=0.0, duration=1.0 / 0.3 * 1.875, smooth=True)   # peak 0.3 rad/s

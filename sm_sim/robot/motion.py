@@ -116,31 +116,21 @@ class Quintic:
         acc = 2 * c[2] + t * (6 * c[3] + t * (12 * c[4] + t * 20 * c[5]))
         return pos, vel, acc
 
-
-STOP_MINIMUM_S = 0.2     # the shortest stop (a controller cannot stop in no time)
-
-
-def stop_move(pose, velocity, max_acceleration, max_velocity, lag: float = 0.1,
-              minimum: float = STOP_MINIMUM_S) -> tuple[np.ndarray, float]:
-    """The hold that stops a moving arm without reversing: (point, seconds). From (p, v), a
-    quintic to p + v T / 2 with zero end velocity and acceleration has the velocity profile
-    v (1 - s)^2 (1 + 2 s), s = t / T: it never changes sign, and its largest deceleration is
-    1.5 |v| / T, so T = 1.5 |v| / a_max (per joint, the largest). ``lag`` (s): how old the
-    measured pose is; the arm moved on meanwhile, so the point lies that much further on.
-    Without an acceleration limit, a_max is taken as 2 x max_velocity per second."""
-    p = np.asarray(pose, dtype=np.float64)
-    v = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
-    a = (np.asarray(max_acceleration, dtype=np.float64) if max_acceleration is not None
-         else 2.0 * np.asarray(max_velocity, dtype=np.float64))
-    duration = max(minimum, float(np.max(1.5 * np.abs(v) / a)) if v.size else minimum)
-    return p + v * (lag + duration / 2.0), duration
+    def velocities(self, times: np.ndarray) -> np.ndarray:
+        """Velocities at many ``times`` within the move at once (rows: times, columns: joints)."""
+        t = np.clip(np.asarray(times, dtype=np.float64), 0.0, self.duration)[:, None]
+        c = self.c
+        return c[1] + t * (2 * c[2] + t * (3 * c[3] + t * (4 * c[4] + t * 5 * c[5])))
 
 
-def setpoints(start, target, duration: float, rate: float) -> np.ndarray:
-    """A forward controller's stream for one rest-to-rest move: the quintic's positions at
-    ``rate`` Hz from the first tick after the start to the target (its last row, exactly)."""
+def setpoints(start, target, duration: float, rate: float, velocity=None, acceleration=None) -> np.ndarray:
+    """A forward controller's stream for one move: the quintic's positions at ``rate`` Hz from the
+    first tick after the start to the target (its last row, exactly); from rest unless the start's
+    ``velocity`` and ``acceleration`` are given (a hold joining a stream under way)."""
     n = max(1, int(np.ceil(duration * rate)))
-    q = Quintic(start, np.zeros_like(np.asarray(start, np.float64)), np.zeros_like(np.asarray(start, np.float64)),
+    p0 = np.asarray(start, dtype=np.float64)
+    zero = np.zeros_like(p0)
+    q = Quintic(p0, zero if velocity is None else velocity, zero if acceleration is None else acceleration,
                 target, duration)
     rows = [q.at((k + 1) / rate)[0] for k in range(n - 1)] + [np.asarray(target, dtype=np.float64)]
     return np.stack(rows)

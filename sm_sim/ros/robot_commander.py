@@ -29,7 +29,8 @@ from std_srvs.srv import Trigger
 from sm_msgs_py import topics
 
 from sm_sim.robot.controller import FIX_OFF
-from sm_sim.robot.motion import SafeMotion, setpoints, stop_move
+from sm_sim.robot.motion import SafeMotion, setpoints
+from sm_sim.robot.stop import PlannedMove, hold_for, stop_from
 from sm_sim.robot.watch import ControllerClock, MotionWatch
 from sm_sim.ros import robot_io
 from sm_sim.ros.controller_check import ControllerCheck
@@ -64,6 +65,9 @@ class RobotCommander:
         self.pose: Optional[np.ndarray] = None
         self.velocity: Optional[np.ndarray] = None
         self.pose_at = 0.0
+        self.pose_lag = 0.0              # s the bridge's joint states were behind when it reported the pose
+        self._move: Optional[PlannedMove] = None      # the move in flight, as sent (for the hold)
+        self._streamed = 0               # a forward move's setpoints published so far
         self.clock = ControllerClock(now())
         self.watch = MotionWatch(self.tolerance, self.names)
         self.paused = ""                 # why nothing is sent now ('' = running)
@@ -91,7 +95,7 @@ class RobotCommander:
     def observe(self, pose: np.ndarray, velocity: Optional[np.ndarray], lag: float = 0.0) -> None:
         """The arm's measured pose (and velocity, when the bridge knows it), from the bridge's status;
         ``lag``: seconds the bridge's joint states are behind (its backlog), so the pose is that old."""
-        self.pose, self.velocity, self.pose_at = pose, velocity, self.now()
+        self.pose, self.velocity, self.pose_at, self.pose_lag = pose, velocity, self.now(), max(0.0, float(lag))
         if self.start_checked:
             self.motion.observe(pose)
         now = self.now()
@@ -130,6 +134,8 @@ class RobotCommander:
         self.paused = reason
         self.pauses[kind] += 1
         self._stream.clear()
+        if self.type == "trajectory":
+            self._move = None            # the arm does not follow its plan: a hold comes from the measurement
         self.watch.settled()
         self.node.get_logger().error(f"PAUSED: {reason}. Nothing more is sent to the arm; {RESUME_HINT}")
 
@@ -224,6 +230,9 @@ class RobotCommander:
         now = self.now()
         self.watch.sent(self.sent, start, move.target, move.duration, now, self.controller_time())
         self.sent += 1
+        if start is not None:
+            self._move = PlannedMove.rest_to_rest(start, move.target, move.duration, self.controller_time())
+            self._streamed = 0
         if self.dry_run:
             return text
         if self.type == "forward":
@@ -244,37 +253,59 @@ class RobotCommander:
         else:
             self.pub.publish(robot_io.encode_command(self._final, self.names, "forward"))
             self._final = None
+        self._streamed += 1
 
     def settled(self) -> None:
         self.watch.settled()
 
     def hold(self) -> None:
-        """On any stop: decelerate from the measured velocity within the limits, never reversing.
-        Nothing when this run never commanded the arm: a hold would be a command of its own, to an
-        arm someone else may be moving (a refused or inactive controller never gets one)."""
+        """On any stop: decelerate within the limits from where the arm is when the hold arrives,
+        never reversing (:mod:`sm_sim.robot.stop`). Nothing when this run never commanded the arm:
+        a hold would be a command of its own, to an arm someone else may be moving (a refused or
+        inactive controller never gets one)."""
         if self.dry_run or self.pub is None or self.sent == 0:
             return
-        pose = self.pose if self.pose is not None else self.motion.last_target
-        if pose is None:
+        stop = self._stop()
+        if stop is None:
             return       # nothing was ever sent, and the pose is unknown
-        vel = self.velocity if self.velocity is not None else np.zeros(len(self.names))
-        lag = min(max(self.now() - self.pose_at, 0.0), 1.0) + 0.05
-        point, duration = stop_move(pose, vel, self.motion.max_acceleration, self.motion.max_velocity, lag)
+        (point, duration, how), start = stop
         point = np.clip(point, self.motion.low, self.motion.high)
         try:
             if self.type == "trajectory":
                 self.pub.publish(robot_io.encode_hold(point, self.names, duration))
             else:
-                for p in setpoints(pose, point, duration, self.stream_rate)[:-1]:
+                for p in setpoints(start[0], point, duration, self.stream_rate, start[1], start[2])[:-1]:
                     self.pub.publish(robot_io.encode_setpoint(p, self.names))
                     time.sleep(1.0 / self.stream_rate)
                 self.pub.publish(robot_io.encode_hold_setpoint(point, self.names))
             self.holds_sent += 1
             self.pub.wait_for_all_acked(_duration(1.0))
             self.node.get_logger().info(f"hold sent to {self.topic}: stop at {np.round(point, 4).tolist()} "
-                                        f"in {duration:.2f} s (from the measured velocity, within the limits)")
+                                        f"in {duration:.2f} s ({how}, within the limits)")
         except Exception as exc:  # noqa: BLE001 - best effort at shutdown, said so
             self.node.get_logger().error(f"could not send the hold to {self.topic}: {exc}")
+
+    def _stop(self) -> Optional[tuple[tuple[np.ndarray, float, str], tuple]]:
+        """((point, seconds, how), the state it starts from) of the hold, or None when nothing is known.
+        A forward controller is where the last setpoint put it: the stream's plan at that tick
+        (at rest after a pause or the stream's end). A trajectory controller: from the move in
+        flight and the measured pose, aged by the time since it came and the bridge's backlog."""
+        amax, vmax = self.motion.max_acceleration, self.motion.max_velocity
+        if self.type == "forward":
+            if self._move is None:
+                return None
+            p, v, a = self._move.state(self._streamed / self.stream_rate)
+            if self.paused or (not self._stream and self._final is None):
+                v, a = np.zeros_like(p), np.zeros_like(p)            # the stream ended, or a pause cut it
+            point, duration = stop_from((p, v, a), amax, vmax)
+            return (point, duration, "from the stream's last setpoint"), (p, v, a)
+        pose = self.pose if self.pose is not None else self.motion.last_target
+        if pose is None:
+            return None
+        scaling = self.scaling
+        age = (min(max(self.now() - self.pose_at, 0.0), 10.0) + min(self.pose_lag, 10.0)) * scaling
+        vel = (self.velocity / scaling if self.velocity is not None and scaling > 0 else None)  # the controller's time
+        return hold_for(self._move, self.controller_time(), pose, vel, age, self.tolerance, amax, vmax), None
 
     def counters(self) -> dict[str, float]:
         out = {"dry_run": float(self.dry_run), "holds_sent": self.holds_sent, "paused": float(bool(self.paused)),

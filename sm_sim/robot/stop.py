@@ -1,0 +1,175 @@
+"""The hold that stops a moving arm (pure, no ROS): where to, how long, from what the explorer knows.
+
+A joint_trajectory_controller that gets a new point while moving splines from its current state
+(position, velocity, acceleration) to it: a point behind the arm makes it come back, a point too
+far ahead speeds it up. What the explorer measured is old by the time the hold arrives (the bridge's
+backlog, the status period, the delivery), and the arm may be accelerating, so a stop extrapolated
+from the last measured velocity reverses the arm on a loaded machine (as a fresh-clone CI run saw:
+joint3 back at 0.22 rad/s). The explorer also knows the move it sent (:class:`PlannedMove`): the
+hold is computed from the furthest state the arm can have reached when the hold arrives, and
+checked from the nearest, so it neither reverses the arm nor drives it past ``max_velocity``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .motion import Quintic
+
+STOP_MINIMUM_S = 0.2       # the shortest stop (a controller cannot stop in no time)
+HOLD_LATENCY_S = 0.2       # the longest a command or the hold takes to reach the controller
+SLACK = 0.01              # a joint may come back, or go over max_velocity, by 1 % of max_velocity
+_CHECK_POINTS = 64         # samples of a candidate hold's velocity profile
+_BETWEEN = 9              # states checked from the earliest to the latest phase the arm may be at
+_AT_START_S = 1e-6          # a pose whose earliest phase is this close to 0 may not have left the start
+_PHASE_SLACK_S = 0.05      # a pose may look this much ahead of its plan (tolerance, timer jitter)
+_REACH = (0.5, 0.46, 0.43)    # the stop's reach, x (v T + a T^2 / 6): from ``far``, 0.4 is the least that never reverses
+_LONGER = 1.25             # each retry lengthens the hold by this factor
+_RETRIES = 16
+
+
+@dataclass(frozen=True)
+class PlannedMove:
+    """One command as sent: a rest-to-rest quintic the controller starts when it gets it, at the
+    earliest at ``sent_at`` (the controller's time: it runs at the speed slider's rate)."""
+    quintic: Quintic
+    start: np.ndarray
+    sent_at: float
+
+    @classmethod
+    def rest_to_rest(cls, start: Sequence[float], target: Sequence[float], duration: float,
+                     sent_at: float) -> "PlannedMove":
+        s = np.asarray(start, dtype=np.float64)
+        zero = np.zeros_like(s)
+        return cls(Quintic(s, zero, zero, np.asarray(target, dtype=np.float64), duration), s.copy(), float(sent_at))
+
+    @property
+    def duration(self) -> float:
+        return self.quintic.duration
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration ``t`` controller seconds into the move."""
+        return self.quintic.at(max(0.0, t))
+
+    def phases_of(self, pose: Sequence[float], tolerance: Sequence[float] | float) -> Optional[tuple[float, float]]:
+        """The earliest and latest seconds into the move at which the plan passes within
+        ``tolerance`` of ``pose`` (the latest infinite once the target is within it: the arm may
+        rest there any time), or None when the pose is off the plan's path (the arm does not follow
+        it: stopped short, or moved by hand). Each joint of a rest-to-rest quintic moves one way,
+        so the joint with the largest step fixes the phases by bisection."""
+        p = np.asarray(pose, dtype=np.float64)
+        tol = np.broadcast_to(np.asarray(tolerance, dtype=np.float64), p.shape)
+        step = self.quintic.target - self.start
+        j = int(np.argmax(np.abs(step)))
+        way = 1.0 if step[j] >= 0.0 else -1.0
+        at = self._first_reaching(j, way, p[j])
+        if not np.all(np.abs(self.quintic.at(at)[0] - p) <= tol):
+            return None
+        lo = self._first_reaching(j, way, p[j] - way * tol[j])
+        hi = (np.inf if way * (self.quintic.target[j] - p[j]) <= tol[j]
+              else self._first_reaching(j, way, p[j] + way * tol[j]))
+        return (0.0 if way * (p[j] - self.start[j]) <= tol[j] else lo), hi
+
+    def _first_reaching(self, j: int, way: float, value: float) -> float:
+        """The first time joint ``j`` reaches ``value`` going ``way`` (0 if it starts there, the
+        duration if it never does)."""
+        lo, hi = 0.0, self.duration
+        for _ in range(48):
+            mid = 0.5 * (lo + hi)
+            if (self.quintic.at(mid)[0][j] - value) * way < 0.0:
+                lo = mid
+            else:
+                hi = mid
+        return hi
+
+
+def _limit(value: Optional[Sequence[float]], n: int) -> Optional[np.ndarray]:
+    return None if value is None else np.broadcast_to(np.asarray(value, dtype=np.float64), (n,))
+
+
+def stop_from(far: tuple, max_acceleration: Optional[Sequence[float]], max_velocity: Sequence[float],
+              others: Sequence[tuple] = (), minimum: float = STOP_MINIMUM_S) -> tuple[np.ndarray, float]:
+    """The hold (point, seconds) for an arm in state ``far`` = (p, v, a), or in any of ``others``
+    (states it may be in instead: behind ``far`` on its move). From (p, v, a) a quintic to p + v T/2 + a T^2/12 with zero
+    end velocity and acceleration never reverses while |a| T <= 1.5 |v| or so, and decelerates at
+    about 1.5 |v| / T: T starts at 1.5 |v| / a_max per joint (the largest) and grows until, from
+    either state, no joint comes back or exceeds ``max_velocity`` by more than ``SLACK`` of it (or,
+    failing that, the T that does least of either). Without an acceleration limit, a_max is taken
+    as 2 x max_velocity per second."""
+    p, v, a = (np.nan_to_num(np.asarray(x, dtype=np.float64)) for x in far)
+    n = p.size
+    vmax = _limit(max_velocity, n)
+    amax = _limit(max_acceleration, n) if max_acceleration is not None else 2.0 * vmax
+    states = [(p, v, a)] + [tuple(np.nan_to_num(np.asarray(x, np.float64)) for x in state) for state in others]
+    duration = max(minimum, float(np.max(1.5 * np.abs(v) / amax)) if n else minimum)
+    best = None
+    for _ in range(_RETRIES):
+        for reach in _REACH:
+            point = p + reach * (v * duration + a * duration * duration / 6.0)
+            excess = max((_excess(state, point, duration, vmax) for state in states), default=0.0) if n else 0.0
+            if best is None or excess < best[0]:
+                best = (excess, point, duration)
+            if excess <= SLACK:
+                return point, duration
+        duration *= _LONGER
+    return best[1], best[2]
+
+
+def _excess(state: tuple, point: np.ndarray, duration: float, vmax: np.ndarray) -> float:
+    """How far a controller's spline from ``state`` to ``point`` goes wrong, as a fraction of
+    ``vmax``: the fastest a joint comes back against its way (at rest: any way), or goes over."""
+    p, v, a = state
+    q = Quintic(p, v, a, point, duration)
+    vel = q.velocities(np.linspace(0.0, duration, _CHECK_POINTS, endpoint=False))
+    way = np.where(np.abs(v) > 1e-9, np.sign(v), np.sign(point - p))
+    return float(max(np.max(-(vel * way) / vmax), np.max((np.abs(vel) - vmax) / vmax)))
+
+
+def stop_move(pose, velocity, max_acceleration, max_velocity, lag: float = 0.1,
+              minimum: float = STOP_MINIMUM_S) -> tuple[np.ndarray, float]:
+    """The hold from a measurement alone (no move known): the pose ``lag`` s old, moving at
+    ``velocity``; the arm is taken on that far at that velocity, acceleration unknown (0)."""
+    p = np.asarray(pose, dtype=np.float64)
+    v = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
+    return stop_from((p + v * lag, v, np.zeros_like(p)), max_acceleration, max_velocity, minimum=minimum)
+
+
+def hold_for(move: Optional[PlannedMove], controller_now: float, pose: Optional[Sequence[float]],
+             velocity: Optional[Sequence[float]], age: float, tolerance: Sequence[float] | float,
+             max_acceleration: Optional[Sequence[float]], max_velocity: Sequence[float],
+             latency: float = HOLD_LATENCY_S) -> tuple[np.ndarray, float, str]:
+    """(point, seconds, how) of the hold sent on a stop. ``age``: controller seconds since ``pose``
+    was measured, as far as known (time since it arrived plus the bridge's backlog); ``latency``:
+    the longest a message takes to the controller (the move did, the hold will). With the move in flight and the pose on its plan, the
+    arm's phase lies between the pose's earliest phase plus its age (the pose is at least that
+    old), or the time since sending less ``latency`` (the move took no longer to arrive),
+    whichever is later, and the time since sending (it arrived no earlier): the hold is computed
+    from that plus ``latency`` (its own way there) and checked from states down to the earliest. Otherwise (no move, the pose
+    off its path, or on it but later than ``latency`` allows: stopped, slowed or held) from the
+    measurement alone, so a hold never moves an arm on that has stopped."""
+    if pose is None:
+        raise ValueError("hold_for: pose=None: no measured pose to stop from")
+    phases = move.phases_of(pose, tolerance) if move is not None else None
+    if phases is None:
+        return _from_measurement(pose, velocity, age, latency, max_acceleration, max_velocity)
+    age = max(0.0, age)
+    tau_sent = controller_now - move.sent_at         # the controller got the move no earlier than that
+    # the pose is at least `age` old; at the move's start the arm may have waited there for it
+    earliest, latest = (phases[0] + age if phases[0] > _AT_START_S else 0.0), phases[1] + age
+    if latest < tau_sent - latency or earliest > tau_sent + _PHASE_SLACK_S:
+        # behind the plan by more than the move took to arrive (stopped, slowed, held), or ahead of it
+        return _from_measurement(pose, velocity, age, latency, max_acceleration, max_velocity)
+    near, far = max(earliest, tau_sent - latency), tau_sent + latency   # far: the hold's own way there
+    if near >= move.duration:
+        return move.quintic.target.copy(), STOP_MINIMUM_S, "at the move's target (the move has ended)"
+    between = [move.state(near + k / (_BETWEEN - 1) * (far - near)) for k in range(_BETWEEN - 1)]
+    point, duration = stop_from(move.state(far), max_acceleration, max_velocity, others=between)
+    return point, duration, "from the move in flight"
+
+
+def _from_measurement(pose, velocity, age, latency, max_acceleration, max_velocity) -> tuple[np.ndarray, float, str]:
+    vel = velocity if velocity is not None else np.zeros(len(pose))
+    point, duration = stop_move(pose, vel, max_acceleration, max_velocity, max(0.0, age) + latency)
+    return point, duration, "from the measured velocity"
