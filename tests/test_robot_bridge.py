@@ -51,8 +51,8 @@ class Arm:
         self.metrics: list = []
         self.world = None
         self.probe = None
-        node.create_subscription(DiagnosticArray, topics.SIMULATOR_STATUS.name,
-                                 lambda m: self.status.update(codecs.decode_metrics(m)), topics.SIMULATOR_STATUS.qos)
+        self.status_stamps: list = []
+        node.create_subscription(DiagnosticArray, topics.SIMULATOR_STATUS.name, self.on_status, topics.SIMULATOR_STATUS.qos)
         node.create_subscription(Float32MultiArray, topics.TRANSITIONS.name,
                                  lambda m: self.rows.append(codecs.decode_transitions(m, 2, 3)), topics.STREAM_QOS)
         node.create_subscription(DiagnosticArray, topics.METRICS.name,
@@ -62,6 +62,10 @@ class Arm:
         node.create_subscription(Float32MultiArray, topics.PROBE_MOTOR.name,
                                  lambda m: setattr(self, "probe", codecs.decode_matrix(m, "probe", "motor")),
                                  topics.LATCHED_QOS)
+
+    def on_status(self, msg) -> None:
+        self.status.update(codecs.decode_metrics(msg))
+        self.status_stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
 
     def spin(self, predicate, timeout: float = 20.0) -> bool:
         deadline = time.monotonic() + timeout
@@ -165,6 +169,9 @@ def test_bad_input_is_counted_and_good_pairs_survive(bridge):
     assert "joint_missing" in log and "sensation of 5 values: the config says sensation.size=3" in log
     assert "rejected a message on /arm/joint_states" in log and "bytes': not a sensor_msgs/msg/JointState" in log
     assert s["rejected"] >= 1, s
+    # the pose's age as each status leaves, the status stamped (the explorer's hold ages the pose by both)
+    assert 0.0 <= s["pose_age"] < 60.0 and s["pose.0"] == pytest.approx(-0.7), s
+    assert arm.status_stamps and min(arm.status_stamps) > 0 and arm.status_stamps == sorted(arm.status_stamps)
     # the world description and the regular probe grid inside the limits (no ground truth)
     assert arm.world.joint_names == tuple(NAMES) and arm.world.parameters["ground_truth"] is False
     np.testing.assert_allclose(arm.probe, [[-0.5, -0.5], [-0.5, 0.5], [0.5, -0.5], [0.5, 0.5]])

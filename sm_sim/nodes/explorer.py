@@ -176,6 +176,16 @@ class ExplorerNode(SmNode):
         if self.commander is not None:
             self.commander.hold()
 
+    def _pose_age(self, msg: DiagnosticArray, v: dict) -> float:
+        """Seconds the bridge's pose is old on arrival: its age as the status left (or, from a bridge
+        that does not say, its joint-state backlog) plus the status's way here, from its stamp."""
+        age = v.get("pose_age", v.get("lag.joint_states"))
+        age = age if age is not None and math.isfinite(age) and age > 0 else 0.0
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if stamp_ns > 0:
+            age += min(max(0, self.now_ns() - stamp_ns) * 1e-9, 10.0)
+        return age
+
     def on_sim_status(self, msg: DiagnosticArray) -> None:
         v = codecs.decode_metrics(msg, required=COUNTERS)
         for k in COUNTERS:
@@ -190,10 +200,8 @@ class ExplorerNode(SmNode):
             vel = [v.get(f"vel.{i}") for i in range(n)]
             if all(x is not None and math.isfinite(x) for x in pose):
                 ok_vel = all(x is not None and math.isfinite(x) for x in vel)
-                lag = v.get("lag.joint_states")      # how stale the bridge's latest pose is (a backlog)
                 self.commander.observe(np.asarray(pose, dtype=np.float64),
-                                       np.asarray(vel, dtype=np.float64) if ok_vel else None,
-                                       lag if lag is not None and math.isfinite(lag) and lag > 0 else 0.0)
+                                       np.asarray(vel, dtype=np.float64) if ok_vel else None, self._pose_age(msg, v))
             if not self.flow.in_flight:
                 self.commander.settled()
         if self.robot is not None and not self.dry_run and not self.done:

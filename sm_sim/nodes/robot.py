@@ -14,7 +14,8 @@ and publishes:
 * ``/sm/simulator/status``: the same flow-control counters as the simulator (``messages`` =
   commands finished, settled or failed), plus every discard and rejection by reason, the streams'
   latencies and clock skew, and the arm's latest pose (``pose.<i>``, config order: the explorer
-  checks the start pose against the box and times its first move from it).
+  checks the start pose against the box and times its first move from it) with its age as the
+  status leaves (``pose_age``, s; the status is stamped, so the explorer adds its way there).
 
 It never commands the arm itself. A silent sensor gets a warning, and a notice when it is back.
 When the last ``fail_after`` samples all failed, nothing good is coming: it logs why and what to
@@ -63,6 +64,7 @@ class RobotBridgeNode(SmNode):
         self.held_transitions = 0
         self._rows: list = []
         self._status_at = 0.0
+        self._pose_ns: Optional[int] = None  # when the latest joint state was taken in (this node's clock)
         self._done_reported = -1
         self._silent = False
         self._last_warn: dict[str, float] = {}
@@ -149,7 +151,8 @@ class RobotBridgeNode(SmNode):
         if self._stopping_since is not None:
             return
         names, pos, vel, stamp = robot_io.joint_state_values(robot_io.decode_raw(msg, robot_io.JOINT_STATE_TYPE))
-        reason = self.pairer.joint_state(names, pos, vel, stamp, self.now_ns())
+        self._pose_ns = self.now_ns()
+        reason = self.pairer.joint_state(names, pos, vel, stamp, self._pose_ns)
         if reason:
             self._warn(reason, f"joint state rejected ({reason}, {self.pairer.rejected[reason]} so far): "
                                f"name={names} position={pos.tolist()} stamp={stamp}")
@@ -286,8 +289,13 @@ class RobotBridgeNode(SmNode):
         if not force and now - self._status_at < 0.02:
             return
         self._status_at = now
-        self.pub_status.publish(codecs.encode_metrics({"rejected": self.rejections.total, **self.counters()},
-                                                      self.get_name()))
+        values = {"rejected": self.rejections.total, **self.counters()}
+        now_ns = self.now_ns()
+        if self._pose_ns is not None and "pose.0" in values:
+            # how old the pose is as this status leaves: since it was taken in, plus the backlog it
+            # was taken in behind (the explorer adds the status's own way from its stamp; the hold needs it)
+            values["pose_age"] = max(0, now_ns - self._pose_ns) * 1e-9 + values.get("lag.joint_states", 0.0)
+        self.pub_status.publish(codecs.encode_metrics(values, self.get_name(), stamp_ns=now_ns))
 
 
 def main() -> None:
