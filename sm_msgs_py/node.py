@@ -58,6 +58,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 
 # what rmw reports for a node until its participant's discovery info (its node names) arrives
 UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+MAX_DRAIN_S = 10.0    # the longest a node keeps spinning after a stop because it is still draining()
 
 class ParameterError(ValueError):
     """A node parameter with an impossible value; the message names node, parameter and value."""
@@ -430,6 +431,12 @@ class SmNode(Node):
         self.get_logger().fatal(reason)
         self.finish(code)
 
+    def draining(self) -> bool:
+        """After a stop signal, keep spinning while this is true (at most ``MAX_DRAIN_S``): a stand-in
+        arm still moving finishes its move, and follows the hold the explorer sends on its stop,
+        as a real arm's controller does; the launcher stopping the stand-in is not a power cut."""
+        return False
+
     def close(self) -> None:
         """Release resources before shutdown (threads, files, a last partial batch); subclasses
         extend. Runs while the context is still valid, so it may publish."""
@@ -559,8 +566,10 @@ def run(node_factory: Callable[[], SmNode], args: Sequence[str] | None = None, t
             executor.add_node(extra)
         while rclpy.ok() and not node.finished.is_set() and not stop.requested:
             executor.spin_once(timeout_sec=0.1)
-        deadline = time.monotonic() + node.drain_s
-        while rclpy.ok() and time.monotonic() < deadline and not stop.hurried:
+        now = time.monotonic()
+        deadline, cap = now + node.drain_s, now + MAX_DRAIN_S
+        while rclpy.ok() and not stop.hurried and (
+                time.monotonic() < deadline or (time.monotonic() < cap and node.draining())):
             executor.spin_once(timeout_sec=0.02)
         code = node.exit_code
     except ParameterError as exc:

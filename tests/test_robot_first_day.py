@@ -295,9 +295,10 @@ def test_a_stop_decelerates_the_arm_without_reversing_it(tmp_path):
         rclpy.try_shutdown()
     after = [v for t, v, _ in states if t >= t_stop]
     assert rc == 130 and len(after) > 100, (rc, len(after))
+    hold = [x for x in (run_dir / "logs" / "explorer.log").read_text().splitlines() if "hold sent" in x]
     for joint, sign in moving.items():
         worst = min(sign * v[joint] for v in after)
-        assert worst > -0.01, (joint, worst)         # never back
+        assert worst > -0.01, (joint, worst, hold)         # never back
     assert max(abs(x) for x in after[-1].values()) < 1e-6 and "hold sent" in (run_dir / "logs" / "explorer.log").read_text()
 
 

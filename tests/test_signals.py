@@ -84,10 +84,13 @@ def test_a_stop_sent_while_a_child_imports_waits_for_its_handlers(tmp_path):
 
 
 def test_without_the_block_the_same_child_dies_in_its_import(tmp_path):
-    """The control: started plainly, the same SIGINT hits the default handler mid-import."""
+    """The control: started plainly, the same SIGINT hits the default handler mid-import. (Started
+    as from an interactive shell: a suite run as a background job of a script inherits SIGINT
+    ignored, and Python then leaves it ignored, so the child would sleep through it.)"""
     log = tmp_path / "child.log"
     p = subprocess.Popen([sys.executable, "-c", CHILD, "1.0"], cwd=REPO, stdout=open(log, "wb"),
-                         stderr=subprocess.STDOUT, start_new_session=True)
+                         stderr=subprocess.STDOUT, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         time.sleep(0.2)
         p.send_signal(signal.SIGINT)

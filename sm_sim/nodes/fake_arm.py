@@ -113,6 +113,10 @@ class FakeArmNode(SmNode):
     def now_s(self) -> float:
         return self.now_ns() * 1e-9
 
+    def draining(self) -> bool:
+        """Still moving after a stop: the move (or the explorer's hold) is followed to its end."""
+        return not self.motion.arrived(self.now_s())
+
     def on_command(self, msg) -> None:
         if robot_io.is_hold(msg) and (not self.hold_as_controller or not getattr(msg, "points", True)):
             self.motion.stop_now(self.now_s())

@@ -19,7 +19,7 @@ import numpy as np
 from .motion import Quintic
 
 STOP_MINIMUM_S = 0.2       # the shortest stop (a controller cannot stop in no time)
-HOLD_LATENCY_S = 0.2       # the longest a command or the hold takes to reach the controller
+HOLD_LATENCY_S = 0.2       # the longest a command or the hold takes to reach the controller, on time
 SLACK = 0.01              # a joint may come back, or go over max_velocity, by 1 % of max_velocity
 _CHECK_POINTS = 64         # samples of a candidate hold's velocity profile
 _BETWEEN = 9              # states checked from the earliest to the latest phase the arm may be at
@@ -141,35 +141,55 @@ def hold_for(move: Optional[PlannedMove], controller_now: float, pose: Optional[
              max_acceleration: Optional[Sequence[float]], max_velocity: Sequence[float],
              latency: float = HOLD_LATENCY_S) -> tuple[np.ndarray, float, str]:
     """(point, seconds, how) of the hold sent on a stop. ``age``: controller seconds since ``pose``
-    was measured, as far as known (time since it arrived plus the bridge's backlog); ``latency``:
-    the longest a message takes to the controller (the move did, the hold will). With the move in flight and the pose on its plan, the
-    arm's phase lies between the pose's earliest phase plus its age (the pose is at least that
-    old), or the time since sending less ``latency`` (the move took no longer to arrive),
-    whichever is later, and the time since sending (it arrived no earlier): the hold is computed
-    from that plus ``latency`` (its own way there) and checked from states down to the earliest. Otherwise (no move, the pose
-    off its path, or on it but later than ``latency`` allows: stopped, slowed or held) from the
-    measurement alone, so a hold never moves an arm on that has stopped."""
+    was measured, as far as known (the bridge's ``pose_age`` and the status's way); ``latency``:
+    the longest the hold takes to reach the controller. With the move in flight and the pose on
+    its path, moving as the plan does there, the arm's phase now is at most the time since
+    sending (the pose's own age may be underestimated, that bound is not) and at least the pose's
+    earliest phase plus its age (at the start: 0, it may have waited there), and, when the pose
+    allows the move to have arrived within ``latency`` (on time), the time since sending less
+    ``latency``. The hold is computed from the upper bound plus ``latency`` (its own way there)
+    and checked from states down to the lower one. A move that reached the
+    controller late is followed late: the pose then widens the range down to its own phase. Otherwise (no move, the pose off its path, or at rest
+    where the plan moves: stopped short, held) from the measurement alone, so a hold never moves
+    on an arm that has stopped."""
     if pose is None:
         raise ValueError("hold_for: pose=None: no measured pose to stop from")
     phases = move.phases_of(pose, tolerance) if move is not None else None
-    if phases is None:
-        return _from_measurement(pose, velocity, age, latency, max_acceleration, max_velocity)
+    if phases is None or _stopped_short(move, phases, velocity):
+        why = ("no move sent" if move is None else "the pose is off the move's path" if phases is None
+               else "the arm rests where its move runs")
+        return _from_measurement(pose, velocity, age, latency, max_acceleration, max_velocity, why)
     age = max(0.0, age)
     tau_sent = controller_now - move.sent_at         # the controller got the move no earlier than that
-    # the pose is at least `age` old; at the move's start the arm may have waited there for it
-    earliest, latest = (phases[0] + age if phases[0] > _AT_START_S else 0.0), phases[1] + age
-    if latest < tau_sent - latency or earliest > tau_sent + _PHASE_SLACK_S:
-        # behind the plan by more than the move took to arrive (stopped, slowed, held), or ahead of it
-        return _from_measurement(pose, velocity, age, latency, max_acceleration, max_velocity)
-    near, far = max(earliest, tau_sent - latency), tau_sent + latency   # far: the hold's own way there
+    near = phases[0] + age if phases[0] > _AT_START_S else 0.0
+    if near > tau_sent + _PHASE_SLACK_S:
+        return _from_measurement(pose, velocity, age, latency, max_acceleration, max_velocity,
+                                 f"the pose is {near - tau_sent:.2f} s ahead of its move")
+    if phases[1] + age >= tau_sent - latency:        # on time: it arrived within `latency` of sending
+        near = max(near, tau_sent - latency)
+    far = tau_sent + latency                         # never further on than sent, plus the hold's way
     if near >= move.duration:
         return move.quintic.target.copy(), STOP_MINIMUM_S, "at the move's target (the move has ended)"
     between = [move.state(near + k / (_BETWEEN - 1) * (far - near)) for k in range(_BETWEEN - 1)]
     point, duration = stop_from(move.state(far), max_acceleration, max_velocity, others=between)
-    return point, duration, "from the move in flight"
+    return point, duration, f"from the move in flight, {near:.2f}-{far:.2f} s into it"
 
 
-def _from_measurement(pose, velocity, age, latency, max_acceleration, max_velocity) -> tuple[np.ndarray, float, str]:
+def _stopped_short(move: PlannedMove, phases: tuple[float, float], velocity: Optional[Sequence[float]]) -> bool:
+    """Whether the arm rests where its plan moves fast (a protective stop, a hand on it): its
+    largest-step joint's measured speed under a quarter of the plan's there, where the plan's is
+    over a tenth of its peak. At the start (the arm may be waiting) or unknown velocity: no."""
+    if velocity is None or phases[0] <= _AT_START_S:
+        return False
+    step = move.quintic.target - move.start
+    j = int(np.argmax(np.abs(step)))
+    planned = abs(float(move.state(0.5 * (phases[0] + min(phases[1], move.duration)))[1][j]))
+    peak = 1.875 * abs(float(step[j])) / move.duration
+    return planned > 0.1 * peak and abs(float(np.nan_to_num(velocity[j]))) < 0.25 * planned
+
+
+def _from_measurement(pose, velocity, age, latency, max_acceleration, max_velocity,
+                      why: str) -> tuple[np.ndarray, float, str]:
     vel = velocity if velocity is not None else np.zeros(len(pose))
     point, duration = stop_move(pose, vel, max_acceleration, max_velocity, max(0.0, age) + latency)
-    return point, duration, "from the measured velocity"
+    return point, duration, f"from the measured velocity, {why}"
