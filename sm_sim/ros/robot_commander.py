@@ -65,7 +65,7 @@ class RobotCommander:
         self.pose: Optional[np.ndarray] = None
         self.velocity: Optional[np.ndarray] = None
         self.pose_at = 0.0
-        self.pose_lag = 0.0              # s the bridge's joint states were behind when it reported the pose
+        self.pose_lag = 0.0              # s the pose was already old when it arrived
         self._move: Optional[PlannedMove] = None      # the move in flight, as sent (for the hold)
         self._streamed = 0               # a forward move's setpoints published so far
         self.clock = ControllerClock(now())
@@ -94,7 +94,8 @@ class RobotCommander:
     # ------------------------------------------------------------------ inputs
     def observe(self, pose: np.ndarray, velocity: Optional[np.ndarray], lag: float = 0.0) -> None:
         """The arm's measured pose (and velocity, when the bridge knows it), from the bridge's status;
-        ``lag``: seconds the bridge's joint states are behind (its backlog), so the pose is that old."""
+        ``lag``: seconds the pose was already old on arrival (the bridge's ``pose_age`` plus the
+        status's way; from an older bridge its joint-state backlog alone)."""
         self.pose, self.velocity, self.pose_at, self.pose_lag = pose, velocity, self.now(), max(0.0, float(lag))
         if self.start_checked:
             self.motion.observe(pose)
@@ -289,7 +290,7 @@ class RobotCommander:
         """((point, seconds, how), the state it starts from) of the hold, or None when nothing is known.
         A forward controller is where the last setpoint put it: the stream's plan at that tick
         (at rest after a pause or the stream's end). A trajectory controller: from the move in
-        flight and the measured pose, aged by the time since it came and the bridge's backlog."""
+        flight and the measured pose, aged by the time since it came and its age on arrival."""
         amax, vmax = self.motion.max_acceleration, self.motion.max_velocity
         if self.type == "forward":
             if self._move is None:
