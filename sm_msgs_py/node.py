@@ -218,6 +218,7 @@ class SmNode(Node):
         super().__init__(name)
         self.rejections = Rejections(self)
         self.sequences = SequenceTracker()
+        self.last_info: dict = {}  # the message info of the message a guarded handler is given
         self.latched_inputs: list[Latched] = []
         self._param_specs: dict[str, ParamSpec] = {}
         self._param_handlers: dict[str, Callable[[Any], None]] = {}
@@ -410,6 +411,7 @@ class SmNode(Node):
 
         def callback(msg: Any, info: Any) -> None:
             try:
+                self.last_info = info if isinstance(info, dict) else {}   # for the handler (one thread)
                 seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
                 self.sequences.see(name, int(seq) if seq is not None else None)
                 handler(msg)

@@ -537,6 +537,28 @@ def test_a_backlog_is_not_taken_for_clock_skew():
     assert p.samples_ok == 1 and p.failures["clock_skew"] == 0
 
 
+def test_a_backlog_from_the_first_joint_state_on_is_not_taken_for_clock_skew():
+    """A bridge starved from its start handles every joint state 0.4 s after it was taken while
+    the best-effort scans come fresh: the least joint-state latency ever seen was the backlog, and
+    every sample failed as clock_skew (a robot graph run beside busy loops). The time a message
+    waited in the bridge after the middleware had it (its received_timestamp) is not latency."""
+    def run(queued: int) -> Pairer:
+        p = Pairer(config(settle={"settle_time": 0.0, "timeout": 5.0}))
+        t = 1000 * MS
+        for k in range(40):
+            t += 50 * MS
+            if k % 4 == 3:
+                p.command([0.0, 0.0], t)
+            p.joint_state(NAMES, [0.0, 0.0], [0, 0], t - 400 * MS, t, queued)   # handled 0.4 s late
+            p.sensation(np.ones(3, np.float32), t - MS, t)                       # fresh
+        return p
+    control = run(0)
+    assert control.failures["clock_skew"] == 10 and control.samples_ok == 0     # the backlog read as skew
+    p = run(399 * MS)
+    assert p.failures["clock_skew"] == 0 and p.samples_ok == 10, (dict(p.failures), p.samples_ok)
+    assert p.latency["joint_states"].floor == MS
+
+
 def test_latency_drift_warns():
     p = Pairer(config(clock={"latency_drift": 0.1, "max_skew": 10.0}))
     for ms in range(0, 30000, 10):

@@ -147,12 +147,21 @@ class RobotBridgeNode(SmNode):
             raise ContractError("data", v, f"a speed scaling in {self.cfg.speed_scaling_unit} must lie in [0, {top:g}]")
         self.pairer.speed_scaling(v / top, self.now_ns())
 
+    def _queued_ns(self) -> int:
+        """How long the message being handled waited in this process after the middleware received
+        it (both on the system clock): a starved bridge's backlog, not the stream's latency. Left
+        in, a bridge behind from its first joint state on took the backlog for clock skew and
+        failed every sample (a robot graph run beside busy loops at load 6)."""
+        received = self.last_info.get("received_timestamp") or 0
+        return max(0, time.time_ns() - int(received)) if received else 0
+
     def on_joint_state(self, msg: bytes) -> None:
         if self._stopping_since is not None:
             return
         names, pos, vel, stamp = robot_io.joint_state_values(robot_io.decode_raw(msg, robot_io.JOINT_STATE_TYPE))
-        self._pose_ns = self.now_ns()
-        reason = self.pairer.joint_state(names, pos, vel, stamp, self._pose_ns)
+        now, queued = self.now_ns(), self._queued_ns()
+        self._pose_ns = now - queued      # when the middleware had it: the pose's age counts its wait here
+        reason = self.pairer.joint_state(names, pos, vel, stamp, now, queued)
         if reason:
             self._warn(reason, f"joint state rejected ({reason}, {self.pairer.rejected[reason]} so far): "
                                f"name={names} position={pos.tolist()} stamp={stamp}")
@@ -168,7 +177,7 @@ class RobotBridgeNode(SmNode):
         if self._silent:
             self._silent = False
             self.get_logger().info(f"sensation on {self.cfg.sensation_topic} is back")
-        reason = self.pairer.sensation(values, stamp, self.now_ns())
+        reason = self.pairer.sensation(values, stamp, self.now_ns(), self._queued_ns())
         if reason:
             self._warn(reason, f"sensation rejected ({reason}, {self.pairer.rejected[reason]} so far): "
                                f"{why or 'stamp ' + str(stamp)}")
@@ -178,7 +187,7 @@ class RobotBridgeNode(SmNode):
         if self._stopping_since is not None:
             return
         point, stamp = robot_io.point_values(robot_io.decode_raw(msg, robot_io.POINT_TYPE))
-        self.pairer.ground_truth(point, stamp, self.now_ns())
+        self.pairer.ground_truth(point, stamp, self.now_ns(), self._queued_ns())
         self._after()
 
     def on_tick(self) -> None:

@@ -220,15 +220,17 @@ class Pairer:
         self.segmentation.command(t)
 
     def joint_state(self, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float],
-                    stamp_ns: int, arrival_ns: int) -> Optional[str]:
+                    stamp_ns: int, arrival_ns: int, queued_ns: int = 0) -> Optional[str]:
         """One JointState, any joint order, extra joints ignored, the configured joints possibly
-        split over several messages. Returns the reason of a rejection it counted, or None."""
+        split over several messages. Returns the reason of a rejection it counted, or None.
+        ``queued_ns``: how long it waited in this process after the middleware received it (a
+        starved bridge's backlog): not latency, so kept out of the latency and skew estimates."""
         self._clock(arrival_ns)
         self.joint_states += 1
         stamp = self.now_ns if self.cfg.joint_stamp_source == "arrival" else int(stamp_ns)
         merged = self._joints.add(names, positions, velocities, stamp, int(stamp_ns))
         if merged.accepted:
-            self.latency["joint_states"].add(self.now_ns, stamp)
+            self.latency["joint_states"].add(self.now_ns - max(0, int(queued_ns)), stamp)
             self._check_drift("joint_states")
         if self._joints.expired:         # older split messages that were never completed
             self.rejected["joint_missing"] += self._joints.expired
@@ -273,7 +275,7 @@ class Pairer:
         if self._closest is None or key < self._closest[0]:
             self._closest = (key, err, speed)
 
-    def sensation(self, values: SensationValue, stamp_ns: int, arrival_ns: int) -> Optional[str]:
+    def sensation(self, values: SensationValue, stamp_ns: int, arrival_ns: int, queued_ns: int = 0) -> Optional[str]:
         """One sensation: float32 values, a :class:`RawImage` (decoded when paired), or None when it
         could not be decoded. Returns the rejection reason or None. An invalid reading keeps its
         stamp: when it is the first after settling, the sample fails (the next one is not taken)."""
@@ -293,7 +295,7 @@ class Pairer:
             self.tick(self.now_ns)
             return "stamp_backwards"
         self._sens_stamp = stamp
-        self.latency["sensation"].add(self.now_ns, stamp)
+        self.latency["sensation"].add(self.now_ns - max(0, int(queued_ns)), stamp)
         self._check_drift("sensation")
         reason = None
         v: SensationValue = values
@@ -318,7 +320,8 @@ class Pairer:
             return stamp >= self._sample.settled_stamp_ns
         return self.segmentation.wanted_idle(stamp)
 
-    def ground_truth(self, point: Optional[Sequence[float]], stamp_ns: int, arrival_ns: int) -> Optional[str]:
+    def ground_truth(self, point: Optional[Sequence[float]], stamp_ns: int, arrival_ns: int,
+                     queued_ns: int = 0) -> Optional[str]:
         """The sensor's true position (for evaluation only), paired like a sensation."""
         self._clock(arrival_ns)
         if not self.gt_arrival and int(stamp_ns) == 0:
@@ -329,7 +332,7 @@ class Pairer:
             self.rejected["stamp_backwards"] += 1
             return "stamp_backwards"
         self._gt_stamp = stamp
-        self.latency["ground_truth"].add(self.now_ns, stamp)
+        self.latency["ground_truth"].add(self.now_ns - max(0, int(queued_ns)), stamp)
         reason = None
         p = None if point is None else np.asarray(point, dtype=np.float64).reshape(-1)[: self.gt_dims]
         if p is None or p.size != self.gt_dims or not np.all(np.isfinite(p)):
