@@ -132,7 +132,7 @@ def node_parameters_json() -> str:
     import subprocess
     code = (
         "import importlib, inspect, json, sys\n"
-        "from sm_msgs_py.node import SmNode, declared_parameters, _type_name\n"
+        "from sm_msgs_py.node import SmNode, _type_name\nfrom sm_msgs_py.node_help import declared_parameters\n"
         "mod = importlib.import_module(sys.argv[1])\n"
         "cls = next(c for _, c in inspect.getmembers(mod, inspect.isclass) if issubclass(c, SmNode) and c is not SmNode"
         " and c.__module__ == mod.__name__)\n"
