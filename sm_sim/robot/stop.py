@@ -16,6 +16,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from .config import QUINTIC_PEAK_VELOCITY
 from .motion import Quintic
 
 STOP_MINIMUM_S = 0.2       # the shortest stop (a controller cannot stop in no time)
@@ -184,7 +185,7 @@ def _stopped_short(move: PlannedMove, phases: tuple[float, float], velocity: Opt
     step = move.quintic.target - move.start
     j = int(np.argmax(np.abs(step)))
     planned = abs(float(move.state(0.5 * (phases[0] + min(phases[1], move.duration)))[1][j]))
-    peak = 1.875 * abs(float(step[j])) / move.duration
+    peak = QUINTIC_PEAK_VELOCITY * abs(float(step[j])) / move.duration
     return planned > 0.1 * peak and abs(float(np.nan_to_num(velocity[j]))) < 0.25 * planned
 
 
