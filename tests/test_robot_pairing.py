@@ -293,6 +293,23 @@ def test_clean_ranges_and_images():
         image_sensation(1, 2, "rgb8", 6, bytes(5))
 
 
+_RAY = st.one_of(st.floats(-2.0, 30.0, width=32), st.sampled_from([np.inf, -np.inf, np.nan, 0.0, 0.5, 20.0]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(_RAY, min_size=1, max_size=12), st.sampled_from([0.0, 0.5, -1.0]), st.sampled_from([20.0, 0.0, 8.0]),
+       st.sampled_from([None, 5.0]), st.sampled_from(["reject", "zero", "no_return", "min", "keep"]))
+def test_clean_ranges_takes_its_shortcut_only_where_the_rules_change_nothing(rays, range_min, range_max, no_return, action):
+    """clean_ranges returns a scan whose every ray is finite and within [range_min, range_max] as it
+    is (the offline pairing's common case, without the per-rule passes): the rules applied one by
+    one to the same scan give the same values, bit for bit, NaN where they leave NaN."""
+    from sm_sim.robot.readings import _ray_policy
+    policy = {"nan": "reject" if action in ("no_return", "keep") else action, "below_min": action, "above_max": action}
+    fast = clean_ranges(rays, range_max, no_return, range_min, policy)
+    slow = _ray_policy(np.asarray(rays, np.float32).copy(), range_max, no_return, range_min, policy)
+    assert fast.dtype == np.float32 and fast.tobytes() == slow.tobytes(), (rays, fast, slow)
+
+
 @pytest.mark.parametrize("path, value, match", [
     (("joints", "low"), [0.0], "joints.low"),
     (("joints", "high"), [-2.0, 1.0], r"joints.high\[0\]"),
@@ -764,3 +781,17 @@ def test_realistic_streams_never_mispair(velocity, noise, split, skew, seed):
         assert not tr and p.failures["clock_skew"] == 6
     else:
         assert len(tr) == 3, (p.failures, p.rejected)
+
+
+def test_the_bridge_status_velocity_is_the_reported_one_or_the_finite_difference():
+    """The status's velocities (what the explorer's hold starts from): a joint's reported velocity,
+    or where it reports none (NaN), the difference of its last two positions over their stamps;
+    made when read, so a joint state costs nothing for it."""
+    p = Pairer(config())
+    assert p.velocity is None
+    p.joint_state(NAMES, [0.0, 1.0], [np.nan, 0.5], 1_000_000_000, 1_000_000_000)
+    np.testing.assert_array_equal(p.velocity, [0.0, 0.5])            # one state: no difference yet
+    p.joint_state(NAMES, [0.02, 1.1], [np.nan, 0.25], 1_010_000_000, 1_010_000_000)
+    p.joint_state(list(reversed(NAMES)), [1.2, 0.05], [0.75, np.nan], 1_020_000_000, 1_020_000_000)
+    np.testing.assert_allclose(p.velocity, [3.0, 0.75])               # (0.05 - 0.02) / 0.01 s; reported
+    np.testing.assert_array_equal(p.pose, [0.05, 1.2])

@@ -60,11 +60,14 @@ class JointMerger:
         if self._pending:
             self._expire(stamp, present_names)
         self._newest = max(self._newest, stamp)
+        if present.size == len(self.names):       # every joint in one message (the common case): complete
+            self._stamp.fill(stamp)               # (present is then every joint, in order)
+            self._pos[:] = pos
+            self._vel[:] = vel                    # non-finite: no velocity for that joint
+            return Merged(accepted=True, positions=pos, velocities=vel)
         self._stamp[present] = stamp
         self._pos[present] = pos
-        self._vel[present] = vel                  # non-finite: no velocity for that joint
-        if present.size == len(self.names):       # every joint in one message (the common case): complete
-            return Merged(accepted=True, positions=pos, velocities=vel)
+        self._vel[present] = vel
         if np.any(stamp - self._stamp > self.bound_ns):   # never seen (-1) or too old: not complete yet
             missing = {self.names[j] for j in np.flatnonzero(stamp - self._stamp > self.bound_ns)}
             self._pending.append([stamp, missing])

@@ -113,8 +113,10 @@ class Pairer:
         self.warnings: collections.deque[str] = collections.deque(maxlen=FINISHED_KEPT)  # for the bridge's log
         self.latency = {"joint_states": LatencyWatch(), "sensation": LatencyWatch(), "ground_truth": LatencyWatch()}
         self.pose: Optional[np.ndarray] = None       # the latest merged joint positions (config order)
-        self.velocity: Optional[np.ndarray] = None   # their velocities (a finite difference where NaN)
-        self._last_obs: Optional[tuple[int, np.ndarray]] = None
+        # the last two merged joint states (stamp, positions, velocities): ``velocity`` is made from
+        # them when read (the bridge's status), not at every joint state
+        self._last_obs: Optional[tuple[int, np.ndarray, np.ndarray]] = None
+        self._prev_obs: Optional[tuple[int, np.ndarray, np.ndarray]] = None
         self._sample: Optional[Sample] = None
         self._phase = "idle"               # idle | moving | waiting
         self._command_arrival = 0
@@ -247,16 +249,24 @@ class Pairer:
             reason = "joint_missing"
         if merged.positions is not None:
             self._observe(stamp, merged.positions, merged.velocities)
-        self.tick(self.now_ns)
+        self._timeouts()
         return reason
 
     def _observe(self, stamp: int, pos: np.ndarray, vel: np.ndarray) -> None:
         self.pose = pos
-        prev = self._last_obs
-        diff = (pos - prev[1]) / ((stamp - prev[0]) * 1e-9) if prev is not None and stamp > prev[0] else np.zeros_like(pos)
-        self.velocity = np.where(np.isfinite(vel), vel, diff)
-        self._last_obs = (stamp, pos)
+        self._prev_obs, self._last_obs = self._last_obs, (stamp, pos, vel)
         self.segmentation.observe(stamp, pos, vel)
+
+    @property
+    def velocity(self) -> Optional[np.ndarray]:
+        """The latest merged joint velocities (config order); where a joint reports none, the
+        finite difference of its last two positions (0 before there are two)."""
+        if self._last_obs is None:
+            return None
+        stamp, pos, vel = self._last_obs
+        prev = self._prev_obs
+        diff = (pos - prev[1]) / ((stamp - prev[0]) * 1e-9) if prev is not None and stamp > prev[0] else np.zeros_like(pos)
+        return np.where(np.isfinite(vel), vel, diff)
 
     def _error(self, pos: np.ndarray, ref: np.ndarray) -> np.ndarray:
         err = pos - ref
@@ -287,12 +297,12 @@ class Pairer:
             self.rejected["zero_stamp"] += 1
             if self._phase == "waiting":
                 self._wait_issue = "zero_stamp"
-            self.tick(self.now_ns)
+            self._timeouts()
             return "zero_stamp"
         stamp = self.now_ns if arrival else int(stamp_ns) - self.latency_ns
         if self._sens_stamp is not None and stamp < self._sens_stamp:
             self.rejected["stamp_backwards"] += 1
-            self.tick(self.now_ns)
+            self._timeouts()
             return "stamp_backwards"
         self._sens_stamp = stamp
         self.latency["sensation"].add(self.now_ns - max(0, int(queued_ns)), stamp)
@@ -301,7 +311,7 @@ class Pairer:
         v: SensationValue = values
         if v is not None and not isinstance(v, RawImage):
             v = np.asarray(v, dtype=np.float32).reshape(-1)
-            if v.size != self.cfg.sensation_size or not np.all(np.isfinite(v)):
+            if v.size != self.cfg.sensation_size or not np.isfinite(v).all():
                 v = None
         if v is None:
             reason = "invalid_reading"
@@ -309,7 +319,7 @@ class Pairer:
         if self._wanted(stamp):
             self.dropped_sensations += self._sens.append(Stamped(stamp, v, v.nbytes if v is not None else 0))
         self._try_complete()
-        self.tick(self.now_ns)
+        self._timeouts()
         return reason
 
     def _wanted(self, stamp: int) -> bool:
@@ -335,14 +345,14 @@ class Pairer:
         self.latency["ground_truth"].add(self.now_ns - max(0, int(queued_ns)), stamp)
         reason = None
         p = None if point is None else np.asarray(point, dtype=np.float64).reshape(-1)[: self.gt_dims]
-        if p is None or p.size != self.gt_dims or not np.all(np.isfinite(p)):
+        if p is None or p.size != self.gt_dims or not np.isfinite(p).all():
             reason = "invalid_ground_truth"
             self.rejected[reason] += 1
             p = None
         if self._wanted(stamp):
             self._gt.append(Stamped(stamp, p))
         self._try_complete()
-        self.tick(self.now_ns)
+        self._timeouts()
         return reason
 
     def _check_drift(self, stream: str) -> None:
@@ -376,6 +386,11 @@ class Pairer:
     def tick(self, arrival_ns: int) -> None:
         """Advance the arrival clock: discard a sample that has waited too long."""
         self._clock(arrival_ns)
+        self._timeouts()
+
+    def _timeouts(self) -> None:
+        """Discard a sample that has waited too long by the clock as it stands (what tick does
+        after each message, whose arrival already advanced the clock)."""
         if self._phase == "moving" and self._scaled_ns > self.settle_timeout_ns:
             self._fail(self._last_issue or "timeout", self._moving_detail())
         elif self._phase == "waiting" and self.now_ns - self._settled_arrival > self.sensation_timeout_ns:

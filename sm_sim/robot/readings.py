@@ -82,8 +82,16 @@ def clean_ranges(ranges: Sequence[float], range_max: float, no_return: Optional[
     scan's ``range_max``), -inf (too close) becomes 0. NaN, finite values below ``range_min`` and
     above ``range_max`` follow ``policy`` (``sensation.invalid_rays``): ``reject`` leaves NaN (the
     reading is invalid), ``zero``, ``no_return``, ``min`` (range_min) or ``keep``."""
-    pol = {**RAY_DEFAULTS, **(policy or {})}
     r = np.asarray(ranges, dtype=np.float32).copy()
+    if r.size and np.float32(range_min) <= r.min() and r.max() <= np.float32(range_max):
+        return r        # every ray finite and within [range_min, range_max] (NaN fails both tests): as it is
+    return _ray_policy(r, range_max, no_return, range_min, policy)
+
+
+def _ray_policy(r: np.ndarray, range_max: float, no_return: Optional[float], range_min: float,
+                policy: Optional[dict]) -> np.ndarray:
+    """clean_ranges' rules applied ray by ray, in place on ``r`` (float32)."""
+    pol = {**RAY_DEFAULTS, **(policy or {})}
     far_value = np.float32(range_max if no_return is None else no_return)
     nan = np.isnan(r)
     below = np.isfinite(r) & (r < np.float32(range_min)) if range_min > 0 else np.zeros(r.shape, bool)

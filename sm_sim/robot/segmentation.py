@@ -100,7 +100,7 @@ class CommandSegmentation:
         if p._phase != "moving":
             return
         err = p._error(pos, p._sample.target)
-        ratio = float(np.max(np.abs(err) / p.tol))
+        ratio = float((np.abs(err) / p.tol).max())   # the method: np.max's wrapper costs as much
         if ratio > 1.0:
             p._win.clear()
             p._not_before = stamp
@@ -110,7 +110,7 @@ class CommandSegmentation:
         if not p._win.add(stamp, err, vel):
             return
         speed = p._win.speed()
-        if speed is not None and bool(np.all(speed <= p.vthr)):
+        if speed is not None and bool((speed <= p.vthr).all()):
             self._settle(stamp)
             return
         p._note(ratio, err, speed)

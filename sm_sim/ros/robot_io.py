@@ -206,7 +206,7 @@ def sensation_values(msg: Any, cfg: RobotConfig) -> tuple[Any, int, str]:
                          else msg.ranges, msg.range_max, cfg.no_return, msg.range_min, cfg.invalid_rays)
         if v.size != cfg.sensation_size:
             return None, stamp, f"sensation of {v.size} values: the config says sensation.size={cfg.sensation_size}"
-        if not np.all(np.isfinite(v)):
+        if not np.isfinite(v).all():
             return None, stamp, (f"{int((~np.isfinite(v)).sum())} invalid ray(s) (NaN, or outside [range_min, "
                                  f"range_max] = [{msg.range_min:g}, {msg.range_max:g}]; sensation.invalid_rays "
                                  f"{cfg.invalid_rays})")
