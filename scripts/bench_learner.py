@@ -29,21 +29,10 @@ import torch
 from torch import nn
 
 from sm_learner import TrainConfig, Trainer, TransitionData, select_device
-from sm_learner.model import ENC_HIDDEN, PRED_HIDDEN
+from sm_learner.model import flops_per_model_step
 from sm_learner.toyworld import ToyDiscreteWorld
 
 EVAL_EVERY = 250   # the default reproduction schedule's evaluation period
-
-
-def flops_per_model_step(motor_dim: int, sensation_dim: int, dim_h: int = 3, batch: int = 100) -> float:
-    enc = (motor_dim, *ENC_HIDDEN, dim_h)
-    pred = (2 * dim_h + sensation_dim, *PRED_HIDDEN, sensation_dim)
-    total = 0.0
-    for sizes, rows in ((enc, 2 * batch), (pred, batch)):
-        for li, (i, o) in enumerate(zip(sizes[:-1], sizes[1:])):
-            mac = rows * i * o
-            total += 2 * mac * (2 if li == 0 else 3)   # forward + dW (+ dX)
-    return total
 
 
 def timed(fn, seconds: float, sync) -> float:

@@ -38,6 +38,20 @@ ACTIVATIONS = {"selu": torch.selu, "relu": torch.relu}
 INITS = ("lecun", "glorot", "torch")
 
 
+def flops_per_model_step(motor_dim: int, sensation_dim: int, dim_h: int = 3, batch: int = 100) -> float:
+    """Floating-point operations of one training step of one network: multiply-adds x 2 of every
+    linear layer, forward, the weight gradient and the input gradient for all but each net's first
+    layer (no input gradient is needed there); Net_enc runs on 2 x batch motor states. What sets
+    the floor of a run's time on a machine (``sm-reproduce --plan``, ``scripts/bench_learner.py``)."""
+    enc = (motor_dim, *ENC_HIDDEN, dim_h)
+    pred = (2 * dim_h + sensation_dim, *PRED_HIDDEN, sensation_dim)
+    total = 0.0
+    for sizes, rows in ((enc, 2 * batch), (pred, batch)):
+        for li, (i, o) in enumerate(zip(sizes[:-1], sizes[1:])):
+            total += 2 * rows * i * o * (2 if li == 0 else 3)   # forward + dW (+ dX)
+    return total
+
+
 def _init_member(gen: torch.Generator, fan_in: int, fan_out: int, init: str):
     if init == "lecun":
         w = torch.randn(fan_in, fan_out, generator=gen) * (1.0 / math.sqrt(fan_in))

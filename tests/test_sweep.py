@@ -206,3 +206,31 @@ def test_parts_are_scheduled_longest_first_ties_in_case_order():
     assert order[0].name == "arm_long"               # the 8x run first, not alone at the end
     same = [(u.name, u.tag) for u in order if u.steps * u.trials == work[-1]]
     assert same == [(u.name, u.tag) for u in units if u.steps * u.trials == work[-1]]
+
+
+def test_the_plan_packs_parts_as_the_run_does():
+    from sm_learner.experiment.reproduce.plan import makespan
+    assert makespan([5, 4, 3, 3, 3], 2) == 10          # 5+3+... : workers end at 8 and 10
+    assert makespan([5, 4, 3, 3, 3], 1) == 18 and makespan([5, 4], 4) == 5 and makespan([], 2) == 0
+
+
+def test_the_plan_measures_counts_and_keeps_finished_parts(quick_run, tmp_path, capsys):
+    """--plan runs nothing: every part's work is steps x trials, its FLOPs that times the network's
+    count; parts finished in --out are kept (no time), and the command writes no file."""
+    from sm_learner.experiment.reproduce.plan import plan
+    from sm_learner.model import flops_per_model_step
+    out, _ = quick_run
+    cases = rp.select(rp.schedule("quick"), ["discrete", "arm_long"])
+    p = plan(cases, out, 0, jobs=2, seconds=0.05)
+    assert [(c.part.name, c.part.tag) for c in p.parts] == [("arm_long", "MTM"), ("arm_long", "MM"),
+                                                             ("discrete", "MTM"), ("discrete", "MM"), ("discrete", "MMT")]
+    for c in p.parts:
+        assert c.model_steps == c.part.steps * c.part.trials and c.rate > 0
+        assert c.flops == c.model_steps * flops_per_model_step(c.motor_dim, c.sensation_dim, c.part.dim_h)
+        assert c.done == (c.part.name == "discrete")                # the quick run finished discrete only
+    assert [c.part.name for c in p.todo] == ["arm_long", "arm_long"] and p.sgemm_gflops > 0
+    assert p.wall_s == max(c.seconds for c in p.todo) and p.floor_s > 0
+    assert rp.main(["--plan", "--quick", "--cases", "discrete", "--out", str(tmp_path / "new")]) == 0
+    text = capsys.readouterr().out
+    assert "To run: 3 of 3 parts" in text and "| discrete/MMT | 2 | 200 | 400 |" in text and "Floor:" in text
+    assert not (tmp_path / "new").exists()

@@ -5,7 +5,8 @@ It joins the world (:mod:`sm_sim`) and the method (:mod:`sm_learner`), so it liv
 ``sm_learner/experiment/``. The package, one concern a module: :mod:`.cases` (the experiments
 and their schedules), :mod:`.part` (one regime of one case: collect, train, its result file),
 :mod:`.stats` (the tests behind the verdicts), :mod:`.report` (results.md), :mod:`.figures`,
-:mod:`.parallel` (parts in child processes) and :mod:`.cluster` (parts as Ray tasks).
+:mod:`.parallel` (parts in child processes), :mod:`.cluster` (parts as Ray tasks) and :mod:`.plan`
+(``--plan``: what the chosen cases will take on this machine, measured, before any runs).
 
 Cases (``--cases`` picks some by name, or a group: ``main`` (the default), ``ablations``, ``all``):
 
@@ -141,6 +142,26 @@ def _wall_times(out: Path, group: str, seconds: float) -> dict[str, float]:
     return walls
 
 
+def _print_plan(names: list[str] | None, args: argparse.Namespace, mode: str) -> int:
+    """``--plan``: the chosen cases' cost here, measured, printed; nothing is run or written."""
+    from .plan import plan, plan_text
+    try:
+        cases = select(schedule(mode, args.trials, args.scale), names)
+    except ValueError as exc:
+        print(f"sm-reproduce: {exc}", file=sys.stderr)
+        return 2
+    print("sm-reproduce --plan: measuring this machine's training rate for each network (about a second each) ...",
+          file=sys.stderr, flush=True)
+    try:
+        p = plan(cases, Path(args.out), args.seed, args.jobs, args.device, seconds=0.2 if args.quick else 1.0,
+                 resume=not args.fresh)
+    except signals.Interrupted:
+        print("sm-reproduce: interrupted", file=sys.stderr)
+        return 130
+    print(plan_text(p, mode))
+    return 0
+
+
 def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, argparse.ArgumentParser]:
     ap = argparse.ArgumentParser(
         prog="sm-reproduce",
@@ -158,6 +179,9 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, argparse.Arg
     ap.add_argument("--device", default=None, help="torch device (default CUDA when present)")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     ap.add_argument("--fresh", action="store_true", help="ignore finished cases and checkpoints in --out")
+    ap.add_argument("--plan", action="store_true",
+                    help="run nothing: measure this machine's training rate and print what the chosen cases "
+                         "will take here (parts still to run, their work, the wall time with --jobs, the floor)")
     ap.add_argument("--no-figures", action="store_true")
     ap.add_argument("--svg", action="store_true", help="also write each figure as SVG (large: megabytes each)")
     ap.add_argument("--jobs", type=int, default=default_jobs(),
@@ -187,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(args.threads)
     names = [n.strip() for n in args.cases.split(",") if n.strip()] or None
     mode = "paper" if args.paper else "quick" if args.quick else "default"
+    if args.plan:
+        return _print_plan(names, args, mode)
     try:
         run(names, args.out, part=args.part, mode=mode, seed=args.seed, trials=args.trials, device=args.device,
             resume=not args.fresh, figures=not args.no_figures, jobs=args.jobs, threads=args.threads,
