@@ -263,3 +263,94 @@ def test_offline_pairing_benchmark_runs_both_sides_and_pairs_its_bag(capsys):
     line = next(x for x in out.splitlines() if x.startswith("| sm-replay --robot's pairing"))
     assert line.rstrip().endswith("| 20 (skipped 0, {}) |"), line      # 70 pairs, the first 50 held out (100 states)
     assert "ratio (ours / rosbags):" in out
+
+
+def _rough_session(path, commands: int = 80, seed: int = 7):
+    """A session with what real drivers do to the streams: joint states split over two messages (one
+    half sometimes lost), NaN positions, zero stamps, log times out of order by up to 30 ms, scans with
+    inf and NaN rays, moves that outlast the next command. Returns the written messages in file order."""
+    rng = np.random.default_rng(seed)
+    out, start, target, t_cmd, dur = [], np.zeros(3), np.zeros(3), 0, 150e6
+    events = sorted([(t, 0) for t in range(2_000_000, commands * 250_000_000, 2_000_000)]
+                    + [(t, 1) for t in range(5_000_000, commands * 250_000_000, 5_000_000)]
+                    + [(t, 2) for t in range(0, commands * 250_000_000, 250_000_000)])
+    js = lambda ns, stamp, names, p, v: (  # noqa: E731
+        "/joint_states", "sensor_msgs/msg/JointState", ns,
+        T["sensor_msgs/msg/JointState"](header=header(stamp), name=names, position=np.array(p),
+                                        velocity=np.array(v), effort=np.zeros(0)))
+    for t, kind in events:
+        a = min(1.0, (t - t_cmd) / dur)
+        pos = start + a ** 3 * (10 - 15 * a + 6 * a * a) * (target - start)
+        if kind == 2:
+            start, target, t_cmd, dur = pos, rng.uniform(-0.9, 0.9, 3), t, (150e6 if rng.random() < 0.9 else 400e6)
+            out.append(("/arm_controller/joint_trajectory", "trajectory_msgs/msg/JointTrajectory", t, T[
+                "trajectory_msgs/msg/JointTrajectory"](header=header(0), joint_names=NAMES, points=[T[
+                    "trajectory_msgs/msg/JointTrajectoryPoint"](positions=target.copy(), velocities=np.zeros(0),
+                                                                 accelerations=np.zeros(0), effort=np.zeros(0),
+                                                                 time_from_start=T["builtin_interfaces/msg/Duration"](
+                                                                     sec=0, nanosec=150_000_000))])))
+        elif kind == 0:
+            q = pos + rng.normal(0, 2e-4, 3)
+            if rng.random() < 0.005:
+                q[1] = np.nan
+            ns, stamp = t + 300_000, (t if rng.random() > 0.005 else 0)   # now and then a zero header stamp
+            if rng.random() < 0.5:                                         # split in two
+                out.append(js(ns, stamp, ["joint3", "gripper"], [q[2], 0.0], rng.normal(0, 1e-3, 2)))
+                if rng.random() < 0.98:
+                    out.append(js(ns + 50_000, stamp and stamp + 50_000, NAMES[:2], q[:2], [np.nan, np.nan]))
+            else:
+                out.append(js(ns, stamp, ["joint3", "gripper", "joint1", "joint2"], [q[2], 0.0, q[0], q[1]],
+                              np.full(4, np.nan)))
+        else:
+            r = (1.0 + pos.sum() + np.arange(10)).astype(np.float32)
+            r[rng.integers(10)] = rng.choice([np.inf, np.nan, 5.0], p=[0.03, 0.02, 0.95])
+            out.append(("/scan", "sensor_msgs/msg/LaserScan", t + 1_000_000, T["sensor_msgs/msg/LaserScan"](
+                header=header(t - 2_000_000, "laser"), angle_min=0.0, angle_max=5.65, angle_increment=0.628,
+                time_increment=0.0, scan_time=0.005, range_min=0.0, range_max=20.0, ranges=r,
+                intensities=np.zeros(0, np.float32))))
+            out.append(("/tip_position", "geometry_msgs/msg/PointStamped", t + 400_000, T[
+                "geometry_msgs/msg/PointStamped"](header=header(t, "base"), point=T["geometry_msgs/msg/Point"](
+                    x=float(pos[0]), y=float(pos[1]), z=0.0))))
+    out = [(tp, ty, max(1, ns + int(rng.integers(-30_000_000, 30_000_000))) if rng.random() < 0.05 else ns, m)
+           for tp, ty, ns, m in out]
+    write_rosbags(path, out, single_file=False)
+    return out
+
+
+def test_the_streamed_pairing_equals_the_pairer_fed_every_message_in_log_time_order(tmp_path):
+    """What the offline path's speed work must keep (issue 22): its reorder window, its own CDR
+    readers and its feeding give exactly what the pairing core gives when fed every message of the
+    bag in log-time order, each decoded by rosbags: the same transitions, bit for bit, and the
+    same counters, on a session with split, lost, invalid and late messages."""
+    from sm_msgs_py import cdr
+    from sm_sim.robot import HeldOut, Pairer
+    from sm_sim.ros import robot_io
+    from sm_sim.ros.robot_bag import pair_robot_bags
+    cfg = robot_config_from_dict({**CONFIG, "ground_truth": {"topic": "/tip_position", "held_out": 10}})
+    msgs = _rough_session(tmp_path / "rough")
+    got = pair_robot_bags([tmp_path / "rough"], cfg)
+    ref = Pairer(cfg)
+    ns_of = lambda h: h.stamp.sec * 10**9 + h.stamp.nanosec  # noqa: E731
+    for topic, _, log, m in sorted(msgs, key=lambda x: x[2]):   # stable: equal log times keep file order
+        if topic == "/arm_controller/joint_trajectory":
+            index = {n: i for i, n in enumerate(m.joint_names)}
+            ref.command(np.array([m.points[-1].positions[index[n]] for n in NAMES]), log)
+        elif topic == "/joint_states":
+            ref.joint_state(list(m.name), np.array(m.position), np.array(m.velocity), ns_of(m.header), log)
+        elif topic == "/scan":
+            scan = cdr.LaserScanData(ns_of(m.header), m.header.frame_id, m.angle_min, m.angle_max, m.angle_increment,
+                                     m.time_increment, m.scan_time, m.range_min, m.range_max, m.ranges, m.intensities)
+            values, stamp, _ = robot_io.sensation_values(scan, cfg)
+            ref.sensation(values, stamp, log)
+        else:
+            ref.ground_truth(np.array([m.point.x, m.point.y, m.point.z]), ns_of(m.header), log)
+    ref.end()
+    held = HeldOut(cfg.ground_truth.held_out)           # the first samples' states are the probe set
+    want = [t for t in ref.pop_transitions() if t.p_t is not None and t.p_t1 is not None and not held.take(t)]
+    counters = {k: v for k, v in got.counters.items() if k not in ("sessions", "held_out_states")}
+    assert counters == ref.counters()
+    assert ref.counters()["rejected.stamp_backwards"] > 50 and ref.counters()["failed.preempted"] > 3
+    assert ref.counters()["rejected.invalid_reading"] > 10 and ref.counters()["rejected.zero_stamp"] > 10
+    assert len(want) == len(got.m_t) > 15
+    for field in ("m_t", "s_t", "m_t1", "s_t1"):
+        assert np.stack([getattr(t, field) for t in want]).astype(np.float32).tobytes() == getattr(got, field).tobytes()
