@@ -24,6 +24,10 @@ import torch
 from . import cpu_kernels
 
 THIN = 4  # layers with at most this many inputs run as broadcast multiply-adds (C kernels only)
+# Layers with fewer outputs than this (the encoding, a scan's prediction) have their products
+# computed transposed (y^T = W^T x^T, dW^T = g^T x) into a scratch buffer and copied back: MKL's
+# batched sgemm took 150-190 us for (10 x 100 x 100) @ (100 x 10) and 45-100 us so (C kernels only)
+NARROW = 16
 
 
 class FusedStep:
@@ -60,6 +64,13 @@ class FusedStep:
         self.z = [None] * len(rows)                             # pre-activation (ATen path only)
         self.g = [e(r, w) for r, w in zip(rows, widths)]        # gradient w.r.t. pre-activation
         self.gx_pred = e(B, sizes_p[0])
+        # per narrow layer: W^T, y^T and dW^T scratch (the C-kernel path only)
+        self.narrow = {}
+        if self.lib is not None:
+            for i, ((w, _), r) in enumerate(zip(self.layers, rows)):
+                fan_in, out = w.shape[1], w.shape[2]
+                if out < NARROW and fan_in > THIN:
+                    self.narrow[i] = (e(out, fan_in), e(out, r), e(out, fan_in))
         self._shape = (K, B)
 
     @torch.no_grad()
@@ -101,7 +112,12 @@ class FusedStep:
                 else:
                     torch.sum(g, 1, keepdim=True, out=gb)
             x = self.x_enc if i == 0 else (self.x_pred if i == ne else self.y[i - 1])
-            torch.bmm(x.transpose(1, 2), g, out=gw)
+            if i in self.narrow:   # dW^T = g^T x, then transposed back
+                gwt = self.narrow[i][2]
+                torch.bmm(g.transpose(1, 2), x, out=gwt)
+                gw.copy_(gwt.transpose(1, 2))
+            else:
+                torch.bmm(x.transpose(1, 2), g, out=gw)
             if i == 0:
                 break
             if i == ne:  # back into Net_enc through [h_t, h_t1, s_t]
@@ -120,9 +136,15 @@ class FusedStep:
         if self.lib is not None:
             if x.shape[2] <= THIN:
                 cpu_kernels.thin_act(self.lib, x, w, b, y, act)
+                return
+            if i in self.narrow:   # y^T = W^T x^T, then transposed back
+                wt, yt, _ = self.narrow[i]
+                wt.copy_(w.transpose(1, 2))
+                torch.bmm(wt, x.transpose(1, 2), out=yt)
+                y.copy_(yt.transpose(1, 2))
             else:
                 torch.bmm(x, w, out=y)
-                cpu_kernels.bias_act_(self.lib, y, b, act)
+            cpu_kernels.bias_act_(self.lib, y, b, act)
             return
         z = torch.baddbmm(b, x, w)  # ATen path: autograd's own ops, freshly allocated
         self.z[i] = z
