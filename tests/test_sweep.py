@@ -219,7 +219,9 @@ def test_the_plan_measures_counts_and_keeps_finished_parts(quick_run, tmp_path, 
     count; parts finished in --out are kept (no time), and the command writes no file."""
     from sm_learner.experiment.reproduce.plan import plan
     from sm_learner.model import flops_per_model_step
-    out, _ = quick_run
+    import shutil
+    out = tmp_path / "out"                              # the quick run's discrete case alone, finished
+    shutil.copytree(quick_run[0] / "discrete", out / "discrete")
     cases = rp.select(rp.schedule("quick"), ["discrete", "arm_long"])
     p = plan(cases, out, 0, jobs=2, seconds=0.05)
     assert [(c.part.name, c.part.tag) for c in p.parts] == [("arm_long", "MTM"), ("arm_long", "MM"),
@@ -227,7 +229,7 @@ def test_the_plan_measures_counts_and_keeps_finished_parts(quick_run, tmp_path, 
     for c in p.parts:
         assert c.model_steps == c.part.steps * c.part.trials and c.rate > 0
         assert c.flops == c.model_steps * flops_per_model_step(c.motor_dim, c.sensation_dim, c.part.dim_h)
-        assert c.done == (c.part.name == "discrete")                # the quick run finished discrete only
+        assert c.done == (c.part.name == "discrete")
     assert [c.part.name for c in p.todo] == ["arm_long", "arm_long"] and p.sgemm_gflops > 0
     assert p.wall_s == max(c.seconds for c in p.todo) and p.floor_s > 0
     assert rp.main(["--plan", "--quick", "--cases", "discrete", "--out", str(tmp_path / "new")]) == 0
