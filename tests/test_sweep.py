@@ -236,3 +236,19 @@ def test_the_plan_measures_counts_and_keeps_finished_parts(quick_run, tmp_path, 
     text = capsys.readouterr().out
     assert "To run: 3 of 3 parts" in text and "| discrete/MMT | 2 | 200 | 400 |" in text and "Floor:" in text
     assert not (tmp_path / "new").exists()
+
+
+def test_ctrl_c_during_the_plan_ends_it_without_a_traceback(tmp_path):
+    """--plan measures for about a second a network: a Ctrl-C then stops it at once, exit 130."""
+    import signal as sig
+    from proc_util import reap, start, wait_for
+    log = tmp_path / "plan.log"
+    p = start(["-m", "sm_learner.experiment.reproduce", "--plan", "--cases", "all", "--out", str(tmp_path / "o")], log)
+    try:
+        assert wait_for(lambda: "measuring" in log.read_text(), 120), log.read_text()
+        p.send_signal(sig.SIGINT)
+        rc = p.wait(timeout=60)
+    finally:
+        reap([p])
+    text = log.read_text()
+    assert rc == 130 and "Traceback" not in text and "interrupted" in text, text[-2000:]
