@@ -123,3 +123,51 @@ def test_another_type_or_encoding_is_left_to_rclpy_and_a_short_payload_is_an_err
     for cut in (3, 10, 20, len(raw) - 9):
         with pytest.raises(ValueError):
             cdr.read(raw[:cut], "sensor_msgs/msg/JointState")
+
+
+def _fields(v):
+    """A read value as comparable plain data (arrays by their bytes, so NaN and -0.0 count)."""
+    if isinstance(v, ValueError):
+        return ("error", str(v))
+    return tuple(np.asarray(x).tobytes() if isinstance(x, (np.ndarray, float)) else x for x in v)
+
+
+@SETTINGS
+@given(st.lists(st.tuples(st.sampled_from([["j1", "j2"], ["j1", "j2", "j3"], ["j2", "j1"]]), sec, nanosec,
+                          st.sampled_from(["", "base"]), st.lists(st.floats(width=64), min_size=3, max_size=3),
+                          st.sampled_from([0, 2, 3]), st.integers(0, 40)), min_size=1, max_size=40))
+def test_many_joint_states_read_at_once_read_as_each_alone(rows):
+    """cdr_batch.read_many (the offline pairing's reader): payloads that share a layout are read as
+    rows of one matrix; the values equal cdr.read's payload by payload, with names, frames and
+    sequence lengths changing, a truncated payload's ValueError in its place."""
+    from sm_msgs_py.cdr_batch import read_many
+    raws = []
+    for names_, s, ns, f, pos, nvel, cut in rows:
+        raw = cdr.serialize(header(JointState(name=names_, position=array.array("d", pos[:len(names_)]),
+                                              velocity=array.array("d", pos[:nvel])), s, ns, f))
+        raws.append(raw[:-cut] if cut and cut < 8 else raw)
+    raws += [raws[0]] * 9                       # a group of one layout, read at once
+    got = read_many(raws, "sensor_msgs/msg/JointState")
+
+    def alone(r):
+        try:
+            return cdr.read(r, "sensor_msgs/msg/JointState")
+        except ValueError as exc:
+            return exc
+    assert [_fields(v) for v in got] == [_fields(alone(r)) for r in raws]
+
+
+@SETTINGS
+@given(st.lists(st.tuples(sec, nanosec, st.lists(st.floats(width=32), min_size=7, max_size=7),
+                          st.integers(8, 10), st.sampled_from([0, 10])), min_size=8, max_size=30))
+def test_many_scans_read_at_once_read_as_each_alone(rows):
+    from sm_msgs_py.cdr_batch import read_many
+    raws = []
+    for s, ns, seven, n, ni in rows:
+        msg = header(LaserScan(ranges=array.array("f", [float(x) for x in range(n)]),
+                               intensities=array.array("f", [0.5] * ni)), s, ns, "laser")
+        (msg.angle_min, msg.angle_max, msg.angle_increment, msg.time_increment, msg.scan_time, msg.range_min,
+         msg.range_max) = seven
+        raws.append(cdr.serialize(msg))
+    got = read_many(raws, "sensor_msgs/msg/LaserScan")
+    assert [_fields(v) for v in got] == [_fields(cdr.read(r, "sensor_msgs/msg/LaserScan")) for r in raws]

@@ -28,6 +28,7 @@ from sm_sim.robot import HeldOut, Pairer, RobotConfig
 
 REORDER_NS = 2_000_000_000   # log-time window within which a bag's messages are put back in order
 REORDER_BYTES = 32 * 2**20    # ... and the most payload that window holds (2 s of a 640x480 camera is 55 MB)
+DECODE_BLOCK, DECODE_BYTES = 1024, 4 * 2**20   # messages decoded together (joint states and scans at once)
 
 
 class RobotBagError(ValueError):
@@ -127,11 +128,13 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
             raise RobotBagError(f"{path}: {topic} is {have[topic]}, the robot config needs {type_name}")
     counts = {t: 0 for t in want}
 
-    def feed(m) -> None:
+    def feed(m, value) -> None:
         index = counts[m.topic]
         counts[m.topic] += 1
         try:
-            _feed(pairer, cfg, m.topic, robot_io.decode_raw(m.message, want[m.topic]), m.log_time_ns)
+            if isinstance(value, ContractError):     # it did not parse: counted now, in its turn
+                raise value
+            _feed(pairer, cfg, m.topic, value, m.log_time_ns)
         except ContractError as exc:
             skipped.append({"bag": str(path), "topic": m.topic, "index": index, "log_time_ns": m.log_time_ns,
                             "field": exc.field, "reason": str(exc)})
@@ -145,19 +148,46 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
     newest = None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BagDamagedWarning)
-        for m in reader.messages(topics=list(want), decode=False):
+        for m, value in _decoded(reader.messages(topics=list(want), decode=False), want):
             signals.raise_if_requested()     # Ctrl-C while pairing: between two messages
             newest = m.log_time_ns if newest is None else max(newest, m.log_time_ns)
-            heapq.heappush(heap, (m.log_time_ns, seq, m))   # seq: equal times keep file order
+            heapq.heappush(heap, (m.log_time_ns, seq, m, value))   # seq: equal times keep file order
             seq += 1
             held += len(m.message)
             while heap and (heap[0][0] < newest - REORDER_NS or held > REORDER_BYTES):
-                first = heapq.heappop(heap)[2]
+                _, _, first, first_value = heapq.heappop(heap)
                 held -= len(first.message)
-                feed(first)
+                feed(first, first_value)
     while heap:
-        feed(heapq.heappop(heap)[2])
+        _, _, m, value = heapq.heappop(heap)
+        feed(m, value)
     reports.append({"path": str(path), "messages": counts, "damaged": reader.damaged, "error": reader.error})
+
+
+def _decoded(messages: Iterable, want: dict[str, str]):
+    """The messages in file order, each with its values: decoded a block at a time, a block's joint
+    states and scans together (:func:`robot_io.decode_raw_many`); a block is at most DECODE_BLOCK
+    messages and DECODE_BYTES of payload, so memory stays bounded with a camera."""
+    block: list = []
+    size = 0
+    for m in messages:
+        block.append(m)
+        size += len(m.message)
+        if len(block) >= DECODE_BLOCK or size >= DECODE_BYTES:
+            yield from _decode_block(block, want)
+            block, size = [], 0
+    yield from _decode_block(block, want)
+
+
+def _decode_block(block: list, want: dict[str, str]):
+    values: list = [None] * len(block)
+    by_topic: dict[str, list[int]] = {}
+    for i, m in enumerate(block):
+        by_topic.setdefault(m.topic, []).append(i)
+    for topic, idx in by_topic.items():
+        for i, v in zip(idx, robot_io.decode_raw_many([block[i].message for i in idx], want[topic])):
+            values[i] = v
+    return zip(block, values)
 
 
 def _feed(pairer: Pairer, cfg: RobotConfig, topic: str, msg: Any, log_time: int) -> None:

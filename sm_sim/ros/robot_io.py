@@ -16,7 +16,7 @@ from sensor_msgs.msg import Image, JointState, LaserScan
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from sm_msgs_py import cdr, codecs
+from sm_msgs_py import cdr, cdr_batch, codecs
 from sm_msgs_py.bag import deserialize
 from sm_msgs_py.codecs import stamp_from_ns, stamp_to_ns
 from sm_msgs_py.errors import ContractError
@@ -45,6 +45,22 @@ def decode_raw(raw: bytes, type_name: str) -> Any:
     except ValueError as exc:
         raise ContractError("cdr", f"{len(raw)} bytes", f"not a {type_name}: {exc}") from None
     return deserialize(raw, type_name) if values is None else values
+
+
+def decode_raw_many(raws: Sequence[bytes], type_name: str) -> list[Any]:
+    """:func:`decode_raw` of each payload, in order, joint states and scans read at once
+    (:func:`cdr_batch.read_many`); a payload that does not parse gives its ContractError in its
+    place (not raised: the offline pairing counts it when the message's turn comes)."""
+    if type_name in cdr_batch.BATCHED_TYPES:
+        return [ContractError("cdr", f"{len(r)} bytes", f"not a {type_name}: {v}") if isinstance(v, ValueError)
+                else v for r, v in zip(raws, cdr_batch.read_many(raws, type_name))]
+    out: list[Any] = []
+    for r in raws:
+        try:
+            out.append(decode_raw(r, type_name))
+        except ContractError as exc:
+            out.append(exc)
+    return out
 
 
 def command_class(command_type: str) -> type:

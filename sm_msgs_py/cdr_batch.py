@@ -1,0 +1,130 @@
+"""Many CDR payloads of one type read at once: how the offline pairing reads a bag's joint states and scans.
+
+Why: a driver's joint states (and a scanner's scans) keep one layout message after message (the
+same frame, joint names and sequence lengths); only the stamps and the values change. Payloads of
+one length whose layout bytes equal a template's (the first of them, read by :func:`cdr.read`) are
+rows of one byte matrix, and their stamps and arrays are columns of it, read for every row at once
+(a joint state took 6 us alone). Any other payload is read alone by :func:`cdr.read`. Either way
+the values are the same, value for value; only the arrays are rows of a new matrix, not views of
+the payload.
+"""
+from __future__ import annotations
+
+import struct
+from typing import Any, Callable, Optional, Sequence
+
+import numpy as np
+
+from . import cdr
+
+MIN_GROUP = 8          # fewer payloads of one length are read one by one
+_U32 = struct.Struct("<I")
+
+
+def _seq(buf: bytes, pos: int, size: int) -> tuple[int, int, int]:
+    """(data start, count, end) of a primitive sequence at ``pos`` (CDR alignment as cdr reads it)."""
+    pos = cdr._align(pos, 4)
+    (n,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    if n:
+        pos = cdr._align(pos, size)
+    return pos, n, pos + n * size
+
+
+def _joint_state_layout(buf: bytes) -> list[tuple[str, int, int, str]]:
+    """The data fields of a JointState payload: (name, start, end, dtype); the rest is layout."""
+    _, _, pos = cdr._header(buf)
+    _, pos = cdr._strings(buf, pos)
+    fields = [("sec", 4, 8, "<i4"), ("nanosec", 8, 12, "<u4")]
+    for name in ("position", "velocity", "effort"):
+        start, _, pos = _seq(buf, pos, 8)
+        fields.append((name, start, pos, "<f8"))
+    return fields
+
+
+def _laser_scan_layout(buf: bytes) -> list[tuple[str, int, int, str]]:
+    _, _, pos = cdr._header(buf)
+    pos = cdr._align(pos, 4)
+    fields = [("sec", 4, 8, "<i4"), ("nanosec", 8, 12, "<u4"), ("seven", pos, pos + 28, "<f4")]
+    pos += 28
+    for name in ("ranges", "intensities"):
+        start, _, pos = _seq(buf, pos, 4)
+        fields.append((name, start, pos, "<f4"))
+    return fields
+
+
+def _stamps(cols: dict) -> list[int]:
+    """Header stamps in ns, as cdr reads them (sec is signed)."""
+    return (cols["sec"][:, 0].astype(np.int64) * 1_000_000_000 + cols["nanosec"][:, 0]).tolist()
+
+
+def _joint_state_rows(template: cdr.JointStateData, cols: dict) -> list:
+    stamps = _stamps(cols)
+    frame, names = template.frame_id, template.name
+    return [cdr.JointStateData(s, frame, list(names), p, v, e)
+            for s, p, v, e in zip(stamps, cols["position"], cols["velocity"], cols["effort"])]
+
+
+def _laser_scan_rows(template: cdr.LaserScanData, cols: dict) -> list:
+    stamps = _stamps(cols)
+    frame = template.frame_id
+    return [cdr.LaserScanData(s, frame, *seven, r, i)
+            for s, seven, r, i in zip(stamps, cols["seven"].tolist(), cols["ranges"], cols["intensities"])]
+
+
+_BATCHED: dict[str, tuple[Callable, Callable]] = {
+    "sensor_msgs/msg/JointState": (_joint_state_layout, _joint_state_rows),
+    "sensor_msgs/msg/LaserScan": (_laser_scan_layout, _laser_scan_rows),
+}
+
+
+BATCHED_TYPES = frozenset(_BATCHED)
+
+
+def _one(raw: bytes, type_name: str) -> Any:
+    try:
+        return cdr.read(raw, type_name)
+    except ValueError as exc:
+        return exc
+
+
+def read_many(raws: Sequence[bytes], type_name: str) -> list[Any]:
+    """What ``[cdr.read(r, type_name) for r in raws]`` gives, in order, with a payload that does not
+    parse given as its ValueError (in its place, not raised): the caller decides when it counts."""
+    out: list[Any] = [None] * len(raws)
+    batched = _BATCHED.get(type_name)
+    by_length: dict[int, list[int]] = {}
+    for i, r in enumerate(raws):
+        by_length.setdefault(len(r), []).append(i)
+    for idx in by_length.values():
+        done = _read_group([raws[i] for i in idx], type_name, batched) if batched and len(idx) >= MIN_GROUP else None
+        for j, i in enumerate(idx):
+            value = done[j] if done is not None else None
+            out[i] = value if value is not None else _one(raws[i], type_name)
+    return out
+
+
+def _read_group(group: list[bytes], type_name: str, batched) -> Optional[list]:
+    """Rows of one length: those whose layout bytes equal the first's read at once (None where not)."""
+    layout, rows = batched
+    template = _one(group[0], type_name)
+    if template is None or isinstance(template, ValueError):
+        return None
+    try:
+        fields = layout(bytes(group[0]))
+    except (struct.error, ValueError):
+        return None
+    size = len(group[0])
+    data = np.zeros(size, bool)
+    for _, start, end, _ in fields:
+        data[start:end] = True
+    fixed = np.flatnonzero(~data)
+    a = np.frombuffer(b"".join(group), np.uint8).reshape(len(group), size)
+    same = (a[:, fixed] == a[0, fixed]).all(axis=1)
+    keep = np.flatnonzero(same)
+    cols = {name: np.ascontiguousarray(a[keep, start:end]).view(dtype) for name, start, end, dtype in fields}
+    values = rows(template, cols)
+    out: list = [None] * len(group)
+    for j, v in zip(keep.tolist(), values):
+        out[j] = v
+    return out
