@@ -11,7 +11,8 @@ from sm_sim.robot.motion import setpoints
 from sm_sim.robot.stop import stop_move
 from sm_sim.robot.failures import FIXES
 from sm_sim.robot.watch import ControllerClock, MotionWatch
-from test_robot_pairing import MS, NAMES, TARGETS, RealArm, _assert_no_mispairing, config
+from robot_cases import MS, NAMES, config
+from test_robot_pairing import TARGETS, RealArm, _assert_no_mispairing
 
 
 def test_a_sensor_that_arrives_late_pairs_correctly_and_only_one_stamped_ahead_is_clock_skew():

@@ -5,28 +5,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from sm_sim.robot import (Pairer, RawImage, RobotConfigError, SAMPLE_FAILURES, clean_ranges, image_sensation,
-                          robot_config_from_dict)
-from sm_sim.robot.fake_arm import ArmMotion, SceneSchedule
+from robot_cases import MS, NAMES, config
+from sm_sim.robot import Pairer, RawImage, RobotConfigError, SAMPLE_FAILURES
 from sm_sim.robot.pairing import FINISHED_KEPT
-from sm_sim import make_world
-
-MS = 1_000_000
-NAMES = ["j1", "j2"]
-
-
-def config(**over):
-    d = {"joints": {"names": NAMES, "low": [-1.0, -1.0], "high": [1.0, 1.0], "max_velocity": 10.0},
-         "command": {"topic": "/arm/joint_trajectory", "type": "trajectory", "time_from_start": 0.02},
-         "sensation": {"topic": "/scan", "type": "LaserScan", "size": 3},
-         "settle": {"position_tolerance": 0.01, "velocity_threshold": 0.05, "settle_time": 0.010,
-                    "timeout": 1.0, "sensation_timeout": 0.5}}
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(d.get(k), dict):
-            d[k] = {**d[k], **v}
-        else:
-            d[k] = v
-    return robot_config_from_dict(d)
 
 
 class Stream:
@@ -276,83 +257,6 @@ def test_counts_add_up_and_nothing_is_mispaired(outcomes, seed):
         np.testing.assert_array_equal(t.s_t1, s.scan_at(targets[2 * t.index + 1]))
 
 
-def test_clean_ranges_and_images():
-    r = clean_ranges([1.0, np.inf, -np.inf, np.nan], range_max=8.0)
-    assert r[0] == 1 and r[1] == 8 and r[2] == 0 and np.isnan(r[3])
-    assert clean_ranges([np.inf], 8.0, no_return=5.0)[0] == 5
-    rgb = image_sensation(1, 2, "rgb8", 6, bytes([255, 0, 0, 0, 0, 255]))
-    np.testing.assert_allclose(rgb, [1, 0, 0, 0, 0, 1])
-    bgr = image_sensation(1, 2, "bgr8", 6, bytes([255, 0, 0, 0, 0, 255]))
-    np.testing.assert_allclose(bgr, [0, 0, 1, 1, 0, 0])
-    np.testing.assert_allclose(image_sensation(1, 2, "mono8", 2, bytes([0, 255])), [0, 1])
-    f = np.array([0.1, 0.2, 0.3], "<f4")
-    np.testing.assert_array_equal(image_sensation(1, 1, "32FC3", 12, f.tobytes()), f)
-    with pytest.raises(ValueError, match="encoding='rgba8'"):
-        image_sensation(1, 1, "rgba8", 4, bytes(4))
-    with pytest.raises(ValueError, match="data=5 bytes"):
-        image_sensation(1, 2, "rgb8", 6, bytes(5))
-
-
-_RAY = st.one_of(st.floats(-2.0, 30.0, width=32), st.sampled_from([np.inf, -np.inf, np.nan, 0.0, 0.5, 20.0]))
-
-
-@settings(max_examples=300, deadline=None)
-@given(st.lists(_RAY, min_size=1, max_size=12), st.sampled_from([0.0, 0.5, -1.0]), st.sampled_from([20.0, 0.0, 8.0]),
-       st.sampled_from([None, 5.0]), st.sampled_from(["reject", "zero", "no_return", "min", "keep"]))
-def test_clean_ranges_takes_its_shortcut_only_where_the_rules_change_nothing(rays, range_min, range_max, no_return, action):
-    """clean_ranges returns a scan whose every ray is finite and within [range_min, range_max] as it
-    is (the offline pairing's common case, without the per-rule passes): the rules applied one by
-    one to the same scan give the same values, bit for bit, NaN where they leave NaN."""
-    from sm_sim.robot.readings import _ray_policy
-    policy = {"nan": "reject" if action in ("no_return", "keep") else action, "below_min": action, "above_max": action}
-    fast = clean_ranges(rays, range_max, no_return, range_min, policy)
-    slow = _ray_policy(np.asarray(rays, np.float32).copy(), range_max, no_return, range_min, policy)
-    assert fast.dtype == np.float32 and fast.tobytes() == slow.tobytes(), (rays, fast, slow)
-
-
-@pytest.mark.parametrize("path, value, match", [
-    (("joints", "low"), [0.0], "joints.low"),
-    (("joints", "high"), [-2.0, 1.0], r"joints.high\[0\]"),
-    (("command", "type"), "effort", "command.type='effort'"),
-    (("sensation", "size"), 0, "sensation.size=0"),
-    (("settle", "timeout"), -1, "settle.timeout=-1"),
-    (("settle", "position_tolerance"), [0.1, float("nan")], r"position_tolerance\[1\]"),
-])
-def test_config_errors_name_the_field_and_value(path, value, match):
-    d = {"joints": {"names": NAMES, "low": [-1.0, -1.0], "high": [1.0, 1.0], "max_velocity": 10.0},
-         "command": {"topic": "/c", "time_from_start": 0.1}, "sensation": {"topic": "/scan", "size": 3}}
-    d.setdefault(path[0], {})[path[1]] = value
-    with pytest.raises(RobotConfigError, match=match):
-        robot_config_from_dict(d)
-    with pytest.raises(RobotConfigError, match="colour"):
-        robot_config_from_dict({**d, "colour": 1})
-
-
-def test_probe_grid_is_regular_and_strictly_inside_the_limits():
-    cfg = config(probe={"per_joint": 4})
-    g = cfg.probe_grid()
-    assert g.shape == (16, 2) and np.all(g > -1) and np.all(g < 1)
-    np.testing.assert_allclose(sorted(set(g[:, 0])), [-0.75, -0.25, 0.25, 0.75])
-
-
-def test_fake_arm_motion_and_scene():
-    m = ArmMotion(np.zeros(2), move_time=0.1)
-    m.command(np.array([1.0, -1.0]), now=0.0)
-    pos, vel = m.state(0.05)
-    np.testing.assert_allclose(pos, [0.5, -0.5]) and np.testing.assert_allclose(vel, [10, -10])
-    assert not m.arrived(0.05) and m.arrived(0.1)
-    np.testing.assert_allclose(m.state(0.2)[0], [1, -1])
-    m.command(np.zeros(2), now=0.2, duration=0.5)     # a trajectory's own time_from_start
-    np.testing.assert_allclose(m.state(0.45)[0], [0.5, -0.5])
-    w = make_world("arm", 0)
-    mmt = SceneSchedule(w, "MMT", 0, block_size=2)
-    moved = [mmt.before_command(i) for i in range(10)]
-    assert moved == [True, False, False, False, True, False, False, False, True, False]
-    assert all(SceneSchedule(w, "MTM", 0).before_command(i) for i in range(3))
-    mm = SceneSchedule(w, "MM", 0)
-    assert not any(mm.before_command(i) for i in range(5)) and not mm.translation.any()
-
-
 # ---------------------------------------------------------------------------------------------
 # Streams as real drivers send them (issue 17): each of these failed on the bridge before.
 class RealArm:
@@ -470,18 +374,6 @@ def test_velocity_threshold_per_joint():
     assert p.samples_ok == 1
 
 
-def test_settle_timeout_shorter_than_the_longest_move_is_refused():
-    joints = {"names": NAMES, "low": [-3.14, -1.0], "high": [3.14, 1.0], "max_velocity": [0.5, 1.0]}
-    with pytest.raises(RobotConfigError, match=r"settle.timeout=2.0: is shorter than the longest move \(23.6 s for j1"):
-        config(joints=joints, settle={"timeout": 2.0})
-    ok = config(joints=joints, settle={"timeout": 30.0})       # 1.875 * 6.28 / 0.5 = 23.55 s
-    assert ok.longest_move()[1] == 0 and 23 < ok.longest_move()[0] < 24
-    assert config(joints=joints, command={"max_step": 0.5}, settle={"timeout": 2.0}).longest_move()[0] < 2
-    with pytest.raises(RobotConfigError, match="joints.max_velocity=None: is required"):
-        robot_config_from_dict({"joints": {"names": NAMES, "low": [-1.0, -1.0], "high": [1.0, 1.0]},
-                                "command": {"topic": "/c"}, "sensation": {"topic": "/s", "size": 3}})
-
-
 def test_clock_skew_never_pairs_a_reading_from_another_pose():
     """The scanner's clock 3 s ahead of the joint states': before, every sample was 'ok' with a
     frame taken on the way (one frame used for two commands). Now each fails as clock_skew."""
@@ -584,21 +476,6 @@ def test_latency_drift_warns():
     assert any("sensation latency (arrival - stamp) drifted by +0.300 s" in w for w in p.warnings)
 
 
-def test_invalid_ray_policy():
-    raw = [np.nan, 0.05, 1.0, 12.0, np.inf, -np.inf]
-    r = clean_ranges(raw, range_max=8.0, range_min=0.1)           # default: NaN and below range_min reject
-    assert np.isnan(r[0]) and np.isnan(r[1]) and r[2] == 1 and r[3] == 8 and r[4] == 8 and r[5] == 0
-    r = clean_ranges(raw, 8.0, no_return=9.0, range_min=0.1,
-                     policy={"nan": "no_return", "below_min": "min", "above_max": "reject"})
-    assert r[0] == 9 and r[1] == np.float32(0.1) and np.isnan(r[3]) and r[4] == 9
-    r = clean_ranges(raw, 8.0, range_min=0.1, policy={"nan": "zero", "below_min": "keep", "above_max": "keep"})
-    assert r[0] == 0 and r[1] == np.float32(0.05) and r[3] == 12
-    cfg = config(sensation={"invalid_rays": {"nan": "zero"}})
-    assert cfg.invalid_rays == {"nan": "zero", "below_min": "reject", "above_max": "no_return"}
-    with pytest.raises(RobotConfigError, match="sensation.invalid_rays.nan='min'"):
-        config(sensation={"invalid_rays": {"nan": "min"}})
-
-
 def test_images_stay_raw_until_paired_and_the_buffer_is_bounded():
     h, w = 480, 640
     cfg = config(sensation={"type": "Image", "size": h * w * 3, "buffer_mb": 8},
@@ -627,122 +504,6 @@ def test_images_stay_raw_until_paired_and_the_buffer_is_bounded():
         p.joint_state(NAMES, [0.0, 0.0], [1.0, 0.0], t, t)
         p.sensation(frame(1), t + MS, t + MS)
         assert p.buffered_bytes <= 3 * h * w * 3
-
-
-def test_safe_motion_never_exceeds_the_joint_limits():
-    """A UR5e-like base joint over +-2 pi at 1 s per move was 12.6 rad/s against 3.14: now every
-    move's quintic peak velocity and acceleration stay within the limits, max_step bounds the step."""
-    from sm_sim.robot.motion import SafeMotion
-    low, high = [-6.28, -3.0], [6.28, 3.0]
-    m = SafeMotion(low, high, max_velocity=[3.14, 1.0], max_acceleration=[2.0, 2.0], time_from_start=1.0,
-                   rng=np.random.default_rng(0))
-    assert m.check_start([0.0, 3.5], 0.01, ["base", "shoulder"]).startswith("start pose shoulder=3.5000 is outside")
-    assert m.check_start([0.0, 0.0], 0.01, ["base", "shoulder"]) == ""
-    prev = np.zeros(2)
-    for _ in range(200):
-        mv = m.plan()
-        d = np.abs(mv.target - prev)
-        assert mv.duration >= 1.0
-        assert np.all(1.875 * d / mv.duration <= np.array([3.14, 1.0]) + 1e-9)          # peak velocity
-        assert np.all(5.7735 * d / mv.duration ** 2 <= 2.0 + 1e-9)                       # peak acceleration
-        assert np.all(mv.target >= low) and np.all(mv.target <= high)
-        prev = mv.target
-    m = SafeMotion(low, high, max_velocity=1.0, max_step=0.2, time_from_start=0.5, rng=np.random.default_rng(1))
-    m.check_start([6.2, 0.0], 0.01, ["base", "shoulder"])
-    prev = np.array([6.2, 0.0])
-    for _ in range(100):
-        mv = m.plan()
-        assert np.all(np.abs(mv.target - prev) <= 0.2 + 1e-12) and mv.target[0] <= 6.28
-        prev = mv.target
-    # without a known start the first move is timed over the whole box
-    first = SafeMotion(low, high, max_velocity=1.0, time_from_start=0.1).plan(np.zeros(2))
-    assert first.duration == pytest.approx(1.875 * 12.56)
-    cfg = config(joints={"names": NAMES, "low": [-1.0, -1.0], "high": [1.0, 1.0], "max_velocity": [2.0, 4.0],
-                         "max_acceleration": 8.0}, settle={"timeout": 4.0})
-    assert cfg.move_duration([0.0, 0.0], [1.0, -1.0]) == pytest.approx(max(1.875 / 2.0, (5.7735 / 8.0) ** 0.5), 1e-4)
-
-
-def test_trajectory_commands_stop_at_rest_and_the_hold_is_no_sample():
-    from sm_sim.ros import robot_io
-    msg = robot_io.encode_command([0.1, 0.2], NAMES, "trajectory", 2.5)
-    (pt,) = msg.points
-    assert list(pt.velocities) == [0.0, 0.0] and list(pt.accelerations) == [0.0, 0.0]
-    assert pt.time_from_start.sec == 2 and pt.time_from_start.nanosec == 500_000_000
-    hold = robot_io.encode_hold([0.3, 0.4], NAMES, 1.5)
-    assert robot_io.is_hold(hold) and list(hold.joint_names) == NAMES and hold.header.frame_id == "sm_hold"
-    (pt,) = hold.points
-    assert list(pt.positions) == [0.3, 0.4] and list(pt.velocities) == [0.0, 0.0] and pt.time_from_start.sec == 1
-    assert not robot_io.is_hold(msg)
-    assert robot_io.is_hold(robot_io.JointTrajectory())   # an empty trajectory takes no sample either
-
-
-def test_forward_commands_take_a_max_step():
-    """Forward commands stream setpoints within the limits (test_robot_first_day_core): max_step
-    is optional for them too, and kept when given."""
-    assert config(command={"type": "forward", "max_step": 0.05}).max_step.tolist() == [0.05, 0.05]
-
-
-def test_fake_arm_follows_a_rest_to_rest_quintic_and_holds():
-    m = ArmMotion(np.zeros(1), move_time=0.1)
-    m.command(np.array([1.0]), now=0.0, duration=1.0, smooth=True)
-    for t, x in ((0.0, 0.0), (0.5, 0.5), (1.0, 1.0)):
-        np.testing.assert_allclose(m.state(t)[0], [x], atol=1e-12)
-    assert abs(m.state(1e-3)[1][0]) < 1e-4 and abs(m.state(1 - 1e-3)[1][0]) < 1e-4   # no velocity jump
-    np.testing.assert_allclose(m.state(0.5)[1], [1.875])                             # the quintic's peak
-    m.stop_now(0.5)
-    np.testing.assert_allclose(m.state(2.0)[0], [0.5]) and np.testing.assert_allclose(m.state(2.0)[1], [0.0])
-
-
-def test_the_stand_in_joins_a_new_point_from_its_velocity_as_a_controller_does():
-    """A hold to the pose measured 0.1 s earlier, reached in 2 s (the explorer's old stop): the arm,
-    moving at 0.3 rad/s, runs on past it and comes back (a joint_trajectory_controller splines from
-    its current velocity). The new stop (stop_move: from the measured velocity, within the limits)
-    never reverses."""
-    from sm_sim.robot.stop import stop_move
-    old, new = ArmMotion(np.zeros(1), 0.1), ArmMotion(np.zeros(1), 0.1)
-    for m in (old, new):
-        m.command(np.array([1.0]), now=0.0, duration=1.0 / 0.3 * 1.875, smooth=True)   # peak 0.3 rad/s
-    t = old._seg.duration / 2
-    pos, vel = old.state(t)
-    measured = old.state(t - 0.1)[0]
-    old.command(measured, now=t, duration=2.0, smooth=True)
-    point, duration = stop_move(measured, old.state(t - 0.1)[1], [0.6], [0.5], lag=0.1)
-    new.command(point, now=t, duration=duration, smooth=True)
-    ts = np.linspace(t, t + 2.0, 401)
-    v_old = np.array([old.state(x)[1][0] for x in ts])
-    v_new = np.array([new.state(x)[1][0] for x in ts])
-    assert v_old.min() < -0.05 and np.array([old.state(x)[0][0] for x in ts]).max() > pos[0] + 0.05   # runs on, reverses
-    assert v_new.min() > -1e-9 and abs(new.state(t + duration)[1][0]) < 1e-9      # decelerates to rest, never back
-
-
-def test_a_lost_command_is_presumed_lost_after_a_finite_timeout_from_the_config():
-    """The explorer waited for a settle report forever (ack_timeout infinite): one command lost on
-    the way to the bridge deadlocked the run. Now the bridge's world description gives the wait."""
-    from sm_sim.babbling import FlowControl
-    from sm_sim.ros import robot_io
-    cfg = config(settle={"timeout": 1.5, "sensation_timeout": 0.5})
-    command = robot_io.robot_world_description(cfg).parameters["command"]
-    assert command["ack_timeout"] == pytest.approx(1.5 + 0.5 + 2.0)
-    assert command["max_velocity"] == [10.0, 10.0] and command["start_tolerance"] == [0.01, 0.01]
-    flow = FlowControl(1, command["ack_timeout"])
-    flow.report({"messages": 0, "commands": 0, "attempted": 0, "valid": 0}, 0.0)
-    flow.sent(1, 0.0)
-    assert not flow.can_send() and flow.check_timeout(3.9) == ""
-    assert "presumed lost" in flow.check_timeout(4.1) and flow.can_send() and flow.lost_commands == 1
-
-
-def test_controller_check_refuses_a_velocity_controller_a_permuted_or_partial_joint_set():
-    from sm_sim.robot.controller import check_controller
-    j = ["a", "b", "c"]
-    assert check_controller("/arm_controller", j, ["position"], None, j, "trajectory") == ""
-    assert check_controller("/arm_controller", ["c", "a", "b"], ["position", "velocity"], None, j, "trajectory") == ""
-    # a trajectory controller follows position trajectories whatever it commands (issue 23)
-    assert check_controller("/c", j, ["velocity"], None, j, "trajectory") == ""
-    assert "rejects every goal" in check_controller("/c", j + ["d"], ["position"], None, j, "trajectory")
-    assert check_controller("/fwd", j, None, "position", j, "forward") == ""
-    assert "keep the arm moving" in check_controller("/fwd", j, None, "velocity", j, "forward")
-    assert "in the controller's order" in check_controller("/fwd", ["b", "a", "c"], None, "position", j, "forward")
-    assert "no 'joints' parameter" in check_controller("/x", None, None, None, j, "forward")
 
 
 def test_images_are_resized_when_paired():
