@@ -142,10 +142,10 @@ def plan_text(p: Plan, mode: str) -> str:
     for c in p.parts:
         took = "done, kept" if c.done else fmt_s(c.seconds)
         lines.append(f"| {c.part.name}/{c.part.tag} | {c.part.trials} | {c.part.steps:,} | {c.model_steps:,} | "
-                     f"{c.flops / 1e12:.1f} | {c.rate:.0f} | {took} |")
+                     f"{c.flops / 1e12:.3g} | {c.rate:.0f} | {took} |")
     todo = p.todo
     work, flops = sum(c.model_steps for c in todo), sum(c.flops for c in todo)
-    lines += ["", f"To run: {len(todo)} of {len(p.parts)} parts, {work / 1e6:.2f} M model-steps, {flops / 1e12:.0f} TFLOP."]
+    lines += ["", f"To run: {len(todo)} of {len(p.parts)} parts, {work / 1e6:.3g} M model-steps, {flops / 1e12:.3g} TFLOP."]
     if todo:
         cpu = sum(c.seconds for c in todo)
         lines += [f"Training: {fmt_s(cpu)} of CPU; on {p.jobs} worker(s), the longest part first: about "
