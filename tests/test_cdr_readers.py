@@ -171,3 +171,23 @@ def test_many_scans_read_at_once_read_as_each_alone(rows):
         raws.append(cdr.serialize(msg))
     got = read_many(raws, "sensor_msgs/msg/LaserScan")
     assert [_fields(v) for v in got] == [_fields(cdr.read(r, "sensor_msgs/msg/LaserScan")) for r in raws]
+
+
+def test_a_block_decodes_as_each_message_alone_big_endian_included():
+    """The offline pairing's block decoding (robot_io.decode_raw_many) gives what decode_raw gives
+    each message: a big-endian payload (another writer's choice) goes to rclpy, not lost as None."""
+    rosbags = pytest.importorskip("rosbags.typesys")
+    from sm_sim.ros import robot_io
+    ts = rosbags.get_typestore(rosbags.Stores.ROS2_JAZZY)
+    T = ts.types
+    msg = T["sensor_msgs/msg/JointState"](
+        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=3, nanosec=4), frame_id="f"),
+        name=["j1", "j2"], position=np.array([0.5, -0.5]), velocity=np.zeros(0), effort=np.zeros(0))
+    little = ts.serialize_cdr(msg, "sensor_msgs/msg/JointState")
+    big = ts.serialize_cdr(msg, "sensor_msgs/msg/JointState", little_endian=False)
+    raws = [bytes(little)] * 9 + [bytes(big), bytes(little)[:20]]
+    got = robot_io.decode_raw_many(raws, "sensor_msgs/msg/JointState")
+    for raw, v in zip(raws[:10], got):
+        ref = robot_io.decode_raw(raw, "sensor_msgs/msg/JointState")
+        assert list(v.name) == list(ref.name) == ["j1", "j2"] and same(v.position, ref.position)
+    assert isinstance(got[-1], robot_io.ContractError) and "not a sensor_msgs/msg/JointState" in str(got[-1])

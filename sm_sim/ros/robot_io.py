@@ -52,8 +52,13 @@ def decode_raw_many(raws: Sequence[bytes], type_name: str) -> list[Any]:
     (:func:`cdr_batch.read_many`); a payload that does not parse gives its ContractError in its
     place (not raised: the offline pairing counts it when the message's turn comes)."""
     if type_name in cdr_batch.BATCHED_TYPES:
-        return [ContractError("cdr", f"{len(r)} bytes", f"not a {type_name}: {v}") if isinstance(v, ValueError)
-                else v for r, v in zip(raws, cdr_batch.read_many(raws, type_name))]
+        out = cdr_batch.read_many(raws, type_name)
+        for i, (r, v) in enumerate(zip(raws, out)):
+            if isinstance(v, ValueError):
+                out[i] = ContractError("cdr", f"{len(r)} bytes", f"not a {type_name}: {v}")
+            elif v is None:                  # another encapsulation (big endian): rclpy, as decode_raw does
+                out[i] = decode_raw(r, type_name)
+        return out
     out: list[Any] = []
     for r in raws:
         try:
