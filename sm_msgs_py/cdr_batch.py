@@ -11,6 +11,7 @@ the payload.
 from __future__ import annotations
 
 import struct
+from dataclasses import dataclass
 from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
@@ -55,7 +56,7 @@ def _laser_scan_layout(buf: bytes) -> list[tuple[str, int, int, str]]:
 
 def _stamps(cols: dict) -> list[int]:
     """Header stamps in ns, as cdr reads them (sec is signed)."""
-    return (cols["sec"][:, 0].astype(np.int64) * 1_000_000_000 + cols["nanosec"][:, 0]).tolist()
+    return Group([], None, cols).stamps().tolist()
 
 
 def _joint_state_rows(template: cdr.JointStateData, cols: dict) -> list:
@@ -72,13 +73,38 @@ def _laser_scan_rows(template: cdr.LaserScanData, cols: dict) -> list:
             for s, seven, r, i in zip(stamps, cols["seven"].tolist(), cols["ranges"], cols["intensities"])]
 
 
+def _point_stamped_layout(buf: bytes) -> list[tuple[str, int, int, str]]:
+    _, _, pos = cdr._header(buf)
+    pos = cdr._align(pos, 8)
+    return [("sec", 4, 8, "<i4"), ("nanosec", 8, 12, "<u4"), ("xyz", pos, pos + 24, "<f8")]
+
+
+def _point_stamped_rows(template: cdr.PointStampedData, cols: dict) -> list:
+    frame = template.frame_id
+    return [cdr.PointStampedData(s, frame, *xyz) for s, xyz in zip(_stamps(cols), cols["xyz"].tolist())]
+
+
 _BATCHED: dict[str, tuple[Callable, Callable]] = {
     "sensor_msgs/msg/JointState": (_joint_state_layout, _joint_state_rows),
     "sensor_msgs/msg/LaserScan": (_laser_scan_layout, _laser_scan_rows),
+    "geometry_msgs/msg/PointStamped": (_point_stamped_layout, _point_stamped_rows),
 }
 
 
 BATCHED_TYPES = frozenset(_BATCHED)
+
+
+@dataclass
+class Group:
+    """Payloads of one layout: their places in the input, the first one read (``template``: its
+    frame, names, ...), and each data field as a column (one row per payload)."""
+    index: list[int]
+    template: Any
+    cols: dict[str, np.ndarray]
+
+    def stamps(self) -> np.ndarray:
+        """Header stamps in ns (sec is signed), as cdr reads them."""
+        return self.cols["sec"][:, 0].astype(np.int64) * 1_000_000_000 + self.cols["nanosec"][:, 0]
 
 
 def _one(raw: bytes, type_name: str) -> Any:
@@ -88,25 +114,44 @@ def _one(raw: bytes, type_name: str) -> Any:
         return exc
 
 
-def read_many(raws: Sequence[bytes], type_name: str) -> list[Any]:
-    """What ``[cdr.read(r, type_name) for r in raws]`` gives, in order, with a payload that does not
-    parse given as its ValueError (in its place, not raised): the caller decides when it counts."""
-    out: list[Any] = [None] * len(raws)
+def read_columns(raws: Sequence[bytes], type_name: str) -> tuple[list[Group], dict[int, Any]]:
+    """The payloads as column groups where they share a layout, and the rest read alone: ``{place:
+    cdr.read's value, or its ValueError, or None}`` (another encapsulation: rclpy reads it)."""
     batched = _BATCHED.get(type_name)
     by_length: dict[int, list[int]] = {}
     for i, r in enumerate(raws):
         by_length.setdefault(len(r), []).append(i)
+    groups: list[Group] = []
+    alone: dict[int, Any] = {}
     for idx in by_length.values():
-        done = _read_group([raws[i] for i in idx], type_name, batched) if batched and len(idx) >= MIN_GROUP else None
-        for j, i in enumerate(idx):
-            value = done[j] if done is not None else None
-            out[i] = value if value is not None else _one(raws[i], type_name)
+        group = _group([raws[i] for i in idx], type_name, batched[0]) if batched and len(idx) >= MIN_GROUP else None
+        kept = set()
+        if group is not None:
+            keep, template, cols = group
+            groups.append(Group([idx[j] for j in keep], template, cols))
+            kept = set(groups[-1].index)
+        for i in idx:
+            if i not in kept:
+                alone[i] = _one(raws[i], type_name)
+    return groups, alone
+
+
+def read_many(raws: Sequence[bytes], type_name: str) -> list[Any]:
+    """What ``[cdr.read(r, type_name) for r in raws]`` gives, in order, with a payload that does not
+    parse given as its ValueError (in its place, not raised): the caller decides when it counts."""
+    out: list[Any] = [None] * len(raws)
+    groups, alone = read_columns(raws, type_name)
+    for g in groups:
+        for i, v in zip(g.index, _BATCHED[type_name][1](g.template, g.cols)):
+            out[i] = v
+    for i, v in alone.items():
+        out[i] = v
     return out
 
 
-def _read_group(group: list[bytes], type_name: str, batched) -> Optional[list]:
-    """Rows of one length: those whose layout bytes equal the first's read at once (None where not)."""
-    layout, rows = batched
+def _group(group: list[bytes], type_name: str, layout: Callable) -> Optional[tuple[list[int], Any, dict]]:
+    """Payloads of one length: (places of those whose layout bytes equal the first's, the first
+    read, their columns), or None when the first does not read."""
     template = _one(group[0], type_name)
     if template is None or isinstance(template, ValueError):
         return None
@@ -120,11 +165,6 @@ def _read_group(group: list[bytes], type_name: str, batched) -> Optional[list]:
         data[start:end] = True
     fixed = np.flatnonzero(~data)
     a = np.frombuffer(b"".join(group), np.uint8).reshape(len(group), size)
-    same = (a[:, fixed] == a[0, fixed]).all(axis=1)
-    keep = np.flatnonzero(same)
+    keep = np.flatnonzero((a[:, fixed] == a[0, fixed]).all(axis=1))
     cols = {name: np.ascontiguousarray(a[keep, start:end]).view(dtype) for name, start, end, dtype in fields}
-    values = rows(template, cols)
-    out: list = [None] * len(group)
-    for j, v in zip(keep.tolist(), values):
-        out[j] = v
-    return out
+    return keep.tolist(), template, cols

@@ -359,29 +359,18 @@ class Pairer:
         w = self.latency[stream]
         d = w.drift_ns()
         if d is not None and abs(d) > self.drift_ns:
-            self.warnings.append(f"{stream} latency (arrival - stamp) drifted by {d * 1e-9:+.3f} s to "
-                                 f"{w.latency_ns * 1e-9:.3f} s: a clock is stepping or drifting "
-                                 f"(clock.latency_drift={self.cfg.latency_drift:g} s)")
+            self.warnings.append(self.drift_text(stream, d, w.latency_ns))
             w.baseline = w.latency_ns
+
+    def drift_text(self, stream: str, drift_ns: int, latency_ns: int) -> str:
+        return (f"{stream} latency (arrival - stamp) drifted by {drift_ns * 1e-9:+.3f} s to "
+                f"{latency_ns * 1e-9:.3f} s: a clock is stepping or drifting "
+                f"(clock.latency_drift={self.cfg.latency_drift:g} s)")
 
     def _skewed(self, stream: str) -> tuple[str, str]:
         """('', '') when the stream's stamps can be trusted against the joint states', else (the
-        failure, why). Only a stream stamped *ahead* of the joint states by more than
-        clock.max_skew mis-pairs (a reading taken before settling looks as if taken after): that is
-        ``clock_skew``. One that arrives late (transport, a loaded driver, or a clock behind) pairs
-        correctly, only later, until sensation.max_latency: beyond it the sample fails as ``latency``."""
-        skew = self.skew_ns(stream)
-        if skew is None:
-            return "", ""
-        lat = (f"latency arrival - stamp: {stream} {self.latency[stream].latency_ns * 1e-9:.3f} s, joint "
-               f"states {self.latency['joint_states'].floor * 1e-9:.3f} s, the least seen")
-        if skew < -self.max_skew_ns:
-            return "clock_skew", (f"the {stream} stamps are {-skew * 1e-9:.3f} s ahead of the joint states' ({lat}; "
-                                  f"clock.max_skew={self.cfg.max_skew:g} s)")
-        if skew > self.max_latency_ns:
-            return "latency", (f"the {stream} arrives {skew * 1e-9:.3f} s later than the joint states after its stamp "
-                               f"({lat}; sensation.max_latency={self.cfg.max_latency:g} s)")
-        return "", ""
+        failure, why): :func:`skew_verdict` on the watches as they stand."""
+        return skew_verdict(self, stream, self.latency[stream].latency_ns, self.latency["joint_states"].floor)
 
     def tick(self, arrival_ns: int) -> None:
         """Advance the arrival clock: discard a sample that has waited too long."""
@@ -419,16 +408,20 @@ class Pairer:
         return (f"; the speed scaling was down to {100 * self._scaling_min:.0f} % (now {100 * self.scaling:.0f} %): "
                 f"{wall:.1f} s of wall time were {self._scaled_ns * 1e-9:.1f} s of the controller's")
 
-    def _fail_waiting(self) -> None:
-        s = self._sample
-        stream = "sensation" if s.sensation is None else "ground_truth"
-        reason, detail = self._skewed(stream)
+    def waiting_for(self) -> str:
+        """The stream the waiting sample still needs."""
+        return "sensation" if self._sample.sensation is None else "ground_truth"
+
+    def _fail_waiting(self, verdict: Optional[tuple[str, str]] = None) -> None:
+        """The waiting sample timed out: why (``verdict``: the skew verdict when it is known already)."""
+        stream = self.waiting_for()
+        reason, detail = verdict if verdict is not None else self._skewed(stream)
         if reason:
             self._fail(reason, detail)
         elif self._wait_issue:
             self._fail(self._wait_issue, f"the {stream} has zero header stamps")
         else:
-            self._fail("sensation_missing" if s.sensation is None else "ground_truth_missing",
+            self._fail("sensation_missing" if stream == "sensation" else "ground_truth_missing",
                        f"none stamped after settling arrived within settle.sensation_timeout="
                        f"{self.cfg.sensation_timeout:g} s")
 
@@ -461,6 +454,10 @@ class Pairer:
                 self._fail("ground_truth_missing", "the first position after settling was invalid")
                 return
             s.ground_truth = hit.values
+        self._complete()
+
+    def _complete(self) -> None:
+        """The sample has its readings: a good one."""
         self.samples_ok += 1
         self.consecutive_failures = 0
         self.recent_failures.clear()
@@ -525,3 +522,25 @@ class Pairer:
         self._out.append(PairedTransition(first.motor.astype(np.float32), first.sensation,
                                           s.motor.astype(np.float32), s.sensation,
                                           first.ground_truth, s.ground_truth, index=s.index // 2))
+
+
+def skew_verdict(p: Pairer, stream: str, latency_ns: Optional[int], floor_ns: Optional[int]) -> tuple[str, str]:
+    """('', '') when a stream whose latency (arrival - stamp) is ``latency_ns`` can be trusted against
+    joint states whose least latency is ``floor_ns``, else (the failure, why). Only a stream stamped
+    *ahead* of the joint states by more than clock.max_skew mis-pairs (a reading taken before
+    settling looks as if taken after): that is ``clock_skew``. One that arrives late (transport, a
+    loaded driver, or a clock behind) pairs correctly, only later, until sensation.max_latency:
+    beyond it the sample fails as ``latency``. A function of the two values, so the batched pairing
+    (:mod:`.batch`) asks it with the values at any message."""
+    if latency_ns is None or floor_ns is None:
+        return "", ""
+    skew = latency_ns - floor_ns
+    lat = (f"latency arrival - stamp: {stream} {latency_ns * 1e-9:.3f} s, joint "
+           f"states {floor_ns * 1e-9:.3f} s, the least seen")
+    if skew < -p.max_skew_ns:
+        return "clock_skew", (f"the {stream} stamps are {-skew * 1e-9:.3f} s ahead of the joint states' ({lat}; "
+                              f"clock.max_skew={p.cfg.max_skew:g} s)")
+    if skew > p.max_latency_ns:
+        return "latency", (f"the {stream} arrives {skew * 1e-9:.3f} s later than the joint states after its stamp "
+                           f"({lat}; sensation.max_latency={p.cfg.max_latency:g} s)")
+    return "", ""

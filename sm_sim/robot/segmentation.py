@@ -116,6 +116,11 @@ class CommandSegmentation:
         p._note(ratio, err, speed)
 
     def _settle(self, stamp: int) -> None:
+        self.settle(stamp)
+        self.p._try_complete()
+
+    def settle(self, stamp: int) -> None:
+        """The sample settled at the joint state stamped ``stamp`` (its readings are taken next)."""
         p = self.p
         s = p._sample
         s.settled_stamp_ns = stamp
@@ -124,7 +129,6 @@ class CommandSegmentation:
         p._settled_arrival = p.now_ns
         p._win.clear()
         p._prune(stamp)                 # a sensation stamped before settling is never this sample's
-        p._try_complete()
 
     def wanted_idle(self, stamp: int) -> bool:
         return False                    # no sample without a command

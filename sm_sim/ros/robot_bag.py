@@ -12,10 +12,11 @@ decide settling and pairing), and returns the transitions, the probe set and the
 from __future__ import annotations
 
 import heapq
+import itertools
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Optional
+from typing import Any, Iterable, Iterator, Optional
 
 import numpy as np
 
@@ -24,11 +25,13 @@ from sm_msgs_py.bag import BagDamagedWarning, BagReader, bag_files
 from sm_msgs_py.errors import ContractError
 
 from sm_sim.ros import robot_io
-from sm_sim.robot import HeldOut, Pairer, RobotConfig
+from sm_sim.ros.robot_events import Chunk
+from sm_sim.robot import HeldOut, Pairer, RobotConfig, batch
 
 REORDER_NS = 2_000_000_000   # log-time window within which a bag's messages are put back in order
 REORDER_BYTES = 32 * 2**20    # ... and the most payload that window holds (2 s of a 640x480 camera is 55 MB)
-DECODE_BLOCK, DECODE_BYTES = 1024, 4 * 2**20   # messages decoded together (joint states and scans at once)
+REORDER_BLOCK = 4096          # messages put in log-time order together
+PAIR_CHUNK = 4096             # messages paired together (cut before a command)
 
 
 class RobotBagError(ValueError):
@@ -126,68 +129,117 @@ def _pair_file(path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, s
                                 f"{sorted(have) or 'no readable topic'})")
         if have[topic] and have[topic] != type_name:
             raise RobotBagError(f"{path}: {topic} is {have[topic]}, the robot config needs {type_name}")
-    counts = {t: 0 for t in want}
-
-    def feed(m, value) -> None:
-        index = counts[m.topic]
-        counts[m.topic] += 1
-        try:
-            if isinstance(value, ContractError):     # it did not parse: counted now, in its turn
-                raise value
-            _feed(pairer, cfg, m.topic, value, m.log_time_ns)
-        except ContractError as exc:
-            skipped.append({"bag": str(path), "topic": m.topic, "index": index, "log_time_ns": m.log_time_ns,
-                            "field": exc.field, "reason": str(exc)})
-        take(pairer)
-
-    # streamed: a writer stores messages nearly in log-time order, so a reorder window of
-    # REORDER_NS of log time (at most REORDER_BYTES of payload) puts them in arrival order
-    # without holding the bag in memory
-    heap: list = []
-    seq = held = 0
-    newest = None
+    feeder = _Feeder(path, pairer, cfg, want, take, skipped)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BagDamagedWarning)
-        for m, value in _decoded(reader.messages(topics=list(want), decode=False), want):
-            signals.raise_if_requested()     # Ctrl-C while pairing: between two messages
-            newest = m.log_time_ns if newest is None else max(newest, m.log_time_ns)
-            heapq.heappush(heap, (m.log_time_ns, seq, m, value))   # seq: equal times keep file order
-            seq += 1
-            held += len(m.message)
-            while heap and (heap[0][0] < newest - REORDER_NS or held > REORDER_BYTES):
-                _, _, first, first_value = heapq.heappop(heap)
-                held -= len(first.message)
-                feed(first, first_value)
-    while heap:
-        _, _, m, value = heapq.heappop(heap)
-        feed(m, value)
-    reports.append({"path": str(path), "messages": counts, "damaged": reader.damaged, "error": reader.error})
+        for block in _log_time_order(reader.messages(topics=list(want), decode=False)):
+            signals.raise_if_requested()     # Ctrl-C while pairing: between two blocks
+            feeder.add(block)
+    feeder.flush()
+    reports.append({"path": str(path), "messages": feeder.counts, "damaged": reader.damaged, "error": reader.error,
+                    "batched": feeder.batched})
 
 
-def _decoded(messages: Iterable, want: dict[str, str]):
-    """The messages in file order, each with its values: decoded a block at a time, a block's joint
-    states and scans together (:func:`robot_io.decode_raw_many`); a block is at most DECODE_BLOCK
-    messages and DECODE_BYTES of payload, so memory stays bounded with a camera."""
-    block: list = []
-    size = 0
-    for m in messages:
-        block.append(m)
+def _log_time_order(messages: Iterable) -> Iterator[list]:
+    """The messages in log-time order, a block at a time, as a reorder window of REORDER_NS of log
+    time (at most REORDER_BYTES of payload) gives them: a writer stores messages nearly in log-time
+    order, so the window puts them in arrival order without holding the bag in memory (equal times
+    keep file order). While every message is within the window of the newest before it and the
+    window's payload within its bound, a block is sorted at once; from the first block that is not,
+    the rest of the file goes through the window message by message."""
+    it = iter(messages)
+    held: list = []                      # not released yet: in (log time, file order)
+    times = np.zeros(0, np.int64)
+    newest = None
+    while True:
+        block = list(itertools.islice(it, REORDER_BLOCK))
+        if not block:
+            break
+        t = np.fromiter((m.log_time_ns for m in block), np.int64, len(block))
+        before = np.maximum.accumulate(np.concatenate(([t[0] if newest is None else newest], t)))
+        size = sum(len(m.message) for m in held) + sum(len(m.message) for m in block)
+        if not ((t >= before[:-1] - REORDER_NS).all() and size <= REORDER_BYTES):
+            yield from _window_order(held, times, block, it, newest)
+            return
+        newest = int(before[-1])
+        held, times = held + block, np.concatenate([times, t])
+        order = np.argsort(times, kind="stable")
+        cut = int(np.searchsorted(times[order], newest - REORDER_NS, side="left"))
+        yield [held[i] for i in order[:cut]]
+        held, times = [held[i] for i in order[cut:]], times[order[cut:]]
+    yield held
+
+
+def _window_order(held: list, times: np.ndarray, block: list, rest: Iterable, newest) -> Iterator[list]:
+    """The reorder window message by message (a heap), from the held messages on."""
+    heap = [(int(t), i, m) for i, (t, m) in enumerate(zip(times.tolist(), held))]    # sorted: a heap already
+    size = sum(len(m.message) for m in held)
+    seq = len(heap)
+    out: list = []
+    for m in itertools.chain(block, rest):
+        newest = m.log_time_ns if newest is None else max(newest, m.log_time_ns)
+        heapq.heappush(heap, (m.log_time_ns, seq, m))   # seq: equal times keep file order
+        seq += 1
         size += len(m.message)
-        if len(block) >= DECODE_BLOCK or size >= DECODE_BYTES:
-            yield from _decode_block(block, want)
-            block, size = [], 0
-    yield from _decode_block(block, want)
+        while heap and (heap[0][0] < newest - REORDER_NS or size > REORDER_BYTES):
+            first = heapq.heappop(heap)[2]
+            size -= len(first.message)
+            out.append(first)
+        if len(out) >= REORDER_BLOCK:
+            yield out
+            out = []
+    yield out + [heapq.heappop(heap)[2] for _ in range(len(heap))]
 
 
-def _decode_block(block: list, want: dict[str, str]):
-    values: list = [None] * len(block)
-    by_topic: dict[str, list[int]] = {}
-    for i, m in enumerate(block):
-        by_topic.setdefault(m.topic, []).append(i)
-    for topic, idx in by_topic.items():
-        for i, v in zip(idx, robot_io.decode_raw_many([block[i].message for i in idx], want[topic])):
-            values[i] = v
-    return zip(block, values)
+class _Feeder:
+    """Released messages, paired a chunk at a time (cut before a command, so that most chunks start
+    at one: :func:`sm_sim.robot.batch.feed` batches a command's interval, or feeds it one by one)."""
+
+    def __init__(self, path: Path, pairer: Pairer, cfg: RobotConfig, want: dict, take, skipped: list) -> None:
+        self.path, self.pairer, self.cfg, self.want, self.take, self.skipped = path, pairer, cfg, want, take, skipped
+        self.counts = {t: 0 for t in want}
+        self.pending: list = []
+        self.batched = 0                  # messages paired in batches (the rest one by one)
+
+    def add(self, block: list) -> None:
+        self.pending += block
+        if len(self.pending) < PAIR_CHUNK:
+            return
+        cut = next((i for i in range(len(self.pending) - 1, 0, -1) if self.pending[i].topic == self.cfg.command_topic),
+                   None)
+        if cut is None:
+            if len(self.pending) < 8 * PAIR_CHUNK:
+                return
+            cut = len(self.pending)
+        self._pair(self.pending[:cut])
+        self.pending = self.pending[cut:]
+
+    def flush(self) -> None:
+        self._pair(self.pending)
+        self.pending = []
+
+    def _pair(self, msgs: list) -> None:
+        if not msgs:
+            return
+        index = []
+        for m in msgs:                   # each message's place in its topic: how a skipped one is named
+            index.append(self.counts[m.topic])
+            self.counts[m.topic] += 1
+        chunk = Chunk(msgs, self.cfg, self.want)
+        errors = dict(chunk.skipped)
+
+        def one(e: int) -> None:
+            m, value = chunk.value(e)
+            try:
+                _feed(self.pairer, self.cfg, m.topic, value, m.log_time_ns)
+            except ContractError as exc:
+                errors[int(chunk.place[e])] = exc
+        self.batched += batch.feed(self.pairer, chunk.events, one)
+        for i in sorted(errors):
+            m, exc = msgs[i], errors[i]
+            self.skipped.append({"bag": str(self.path), "topic": m.topic, "index": index[i], "log_time_ns": m.log_time_ns,
+                                 "field": exc.field, "reason": str(exc)})
+        self.take(self.pairer)
 
 
 def _feed(pairer: Pairer, cfg: RobotConfig, topic: str, msg: Any, log_time: int) -> None:
