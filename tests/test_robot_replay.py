@@ -265,7 +265,7 @@ def test_offline_pairing_benchmark_runs_both_sides_and_pairs_its_bag(capsys):
     assert "ratio (ours / rosbags):" in out
 
 
-def _rough_session(path, commands: int = 80, seed: int = 7):
+def _rough_session(path, commands: int = 80, seed: int = 7, split: float = 0.5):
     """A session with what real drivers do to the streams: joint states split over two messages (one
     half sometimes lost), NaN positions, zero stamps, log times out of order by up to 30 ms, scans with
     inf and NaN rays, moves that outlast the next command. Returns the written messages in file order."""
@@ -291,10 +291,10 @@ def _rough_session(path, commands: int = 80, seed: int = 7):
                                                                      sec=0, nanosec=150_000_000))])))
         elif kind == 0:
             q = pos + rng.normal(0, 2e-4, 3)
-            if rng.random() < 0.005:
+            if rng.random() < 0.01 * split:
                 q[1] = np.nan
-            ns, stamp = t + 300_000, (t if rng.random() > 0.005 else 0)   # now and then a zero header stamp
-            if rng.random() < 0.5:                                         # split in two
+            ns, stamp = t + 300_000, (t if rng.random() > 0.01 * split else 0)   # now and then a zero header stamp
+            if rng.random() < split:                                       # split in two
                 out.append(js(ns, stamp, ["joint3", "gripper"], [q[2], 0.0], rng.normal(0, 1e-3, 2)))
                 if rng.random() < 0.98:
                     out.append(js(ns + 50_000, stamp and stamp + 50_000, NAMES[:2], q[:2], [np.nan, np.nan]))
@@ -317,7 +317,8 @@ def _rough_session(path, commands: int = 80, seed: int = 7):
     return out
 
 
-def test_the_streamed_pairing_equals_the_pairer_fed_every_message_in_log_time_order(tmp_path):
+@pytest.mark.parametrize("split", [0.5, 0.001])
+def test_the_streamed_pairing_equals_the_pairer_fed_every_message_in_log_time_order(tmp_path, split):
     """What the offline path's speed work must keep (issue 22): its reorder window, its own CDR
     readers and its feeding give exactly what the pairing core gives when fed every message of the
     bag in log-time order, each decoded by rosbags: the same transitions, bit for bit, and the
@@ -327,8 +328,10 @@ def test_the_streamed_pairing_equals_the_pairer_fed_every_message_in_log_time_or
     from sm_sim.ros import robot_io
     from sm_sim.ros.robot_bag import pair_robot_bags
     cfg = robot_config_from_dict({**CONFIG, "ground_truth": {"topic": "/tip_position", "held_out": 10}})
-    msgs = _rough_session(tmp_path / "rough")
+    msgs = _rough_session(tmp_path / "rough", split=split)
     got = pair_robot_bags([tmp_path / "rough"], cfg)
+    (report,) = got.bags     # half the joint states split (or NaN, or zero-stamped): one by one; few: mostly batched
+    assert (report["batched"] > 0.6 * sum(report["messages"].values())) == (split < 0.1)
     ref = Pairer(cfg)
     ns_of = lambda h: h.stamp.sec * 10**9 + h.stamp.nanosec  # noqa: E731
     for topic, _, log, m in sorted(msgs, key=lambda x: x[2]):   # stable: equal log times keep file order
@@ -350,7 +353,7 @@ def test_the_streamed_pairing_equals_the_pairer_fed_every_message_in_log_time_or
     counters = {k: v for k, v in got.counters.items() if k not in ("sessions", "held_out_states")}
     assert counters == ref.counters()
     assert ref.counters()["rejected.stamp_backwards"] > 50 and ref.counters()["failed.preempted"] > 3
-    assert ref.counters()["rejected.invalid_reading"] > 10 and ref.counters()["rejected.zero_stamp"] > 10
+    assert ref.counters()["rejected.invalid_reading"] > 10 and ref.counters()["rejected.zero_stamp"] >= (10 if split > 0.1 else 0)
     assert len(want) == len(got.m_t) > 15
     for field in ("m_t", "s_t", "m_t1", "s_t1"):
         assert np.stack([getattr(t, field) for t in want]).astype(np.float32).tobytes() == getattr(got, field).tobytes()
