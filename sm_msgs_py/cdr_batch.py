@@ -11,7 +11,7 @@ the payload.
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
@@ -19,6 +19,7 @@ import numpy as np
 from . import cdr
 
 MIN_GROUP = 8          # fewer payloads of one length are read one by one
+ROWS_MADE = 256        # a group's rows made as values together (Group.value)
 _U32 = struct.Struct("<I")
 
 
@@ -101,6 +102,18 @@ class Group:
     index: list[int]
     template: Any
     cols: dict[str, np.ndarray]
+    type_name: str = ""
+    _rows: dict = field(default_factory=dict, repr=False)   # rows made so far, ROWS_MADE at a time
+
+    def value(self, j: int) -> Any:
+        """Row ``j`` as :func:`cdr.read` gives it (its arrays: rows of the columns). Made with the
+        rows around it: whoever needs one row of a group mostly needs its neighbours too."""
+        start = j - j % ROWS_MADE
+        rows = self._rows.get(start)
+        if rows is None:
+            part = {k: c[start:start + ROWS_MADE] for k, c in self.cols.items()}
+            rows = self._rows[start] = _BATCHED[self.type_name][1](self.template, part)
+        return rows[j - start]
 
     def stamps(self) -> np.ndarray:
         """Header stamps in ns (sec is signed), as cdr reads them."""
@@ -128,7 +141,7 @@ def read_columns(raws: Sequence[bytes], type_name: str) -> tuple[list[Group], di
         kept = set()
         if group is not None:
             keep, template, cols = group
-            groups.append(Group([idx[j] for j in keep], template, cols))
+            groups.append(Group([idx[j] for j in keep], template, cols, type_name))
             kept = set(groups[-1].index)
         for i in idx:
             if i not in kept:

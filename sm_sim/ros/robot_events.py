@@ -29,6 +29,7 @@ class Chunk:
         self.messages, self.cfg, self.want = messages, cfg, want
         self.skipped: dict[int, ContractError] = {}
         self._values: dict[int, Any] = {}            # decoded already (message place -> value)
+        self._in_group: dict[int, tuple] = {}        # or read as a row of a column group: (group, row)
         n = len(messages)
         self._kind = np.full(n, -1, np.int8)          # -1: no event (skipped, or a hold)
         self._row = np.zeros(n, np.intp)
@@ -56,12 +57,13 @@ class Chunk:
                              **{key: np.concatenate(cols) for key, cols in self._pieces.items()})
 
     def value(self, event: int) -> tuple[Any, Any]:
-        """(the message, its decoded value) of an event."""
+        """(the message, its decoded value) of an event: kept, or made from its columns' row."""
         i = int(self.place[event])
-        m = self.messages[i]
-        if i not in self._values:
-            self._values[i] = robot_io.decode_raw(m.message, self.want[m.topic])
-        return m, self._values[i]
+        value = self._values.get(i)
+        if value is None:
+            g, j = self._in_group[i]
+            value = g.value(j)
+        return self.messages[i], value
 
     # ------------------------------------------------------------------ per topic
     def _read(self, idx: list[int]) -> tuple[list, dict[int, Any]]:
@@ -71,6 +73,7 @@ class Chunk:
         groups, alone = cdr_batch.read_columns([self.messages[i].message for i in idx], type_name)
         for g in groups:
             g.index = [idx[j] for j in g.index]
+            self._in_group.update((i, (g, j)) for j, i in enumerate(g.index))
         singles = {}
         for j, v in alone.items():
             i = idx[j]
@@ -79,16 +82,18 @@ class Chunk:
             elif v is None:
                 self._unusual(i, self.messages[i])
             else:
-                singles[i] = v
+                singles[i] = self._values[i] = v
         return groups, singles
 
-    def _unusual(self, i: int, m) -> None:
-        """Fed one by one: decoded now (a payload that does not parse is skipped)."""
-        try:
-            self._values[i] = robot_io.decode_raw(m.message, self.want[m.topic])
-        except ContractError as exc:
-            self.skipped[i] = exc
-            return
+    def _unusual(self, i: int, m, value: Any = None) -> None:
+        """Fed one by one: its value (decoded now unless given; a payload that does not parse is skipped)."""
+        if value is None:
+            try:
+                value = robot_io.decode_raw(m.message, self.want[m.topic])
+            except ContractError as exc:
+                self.skipped[i] = exc
+                return
+        self._values[i] = value
         kinds = {self.cfg.joint_state_topic: JOINTS, self.cfg.sensation_topic: SENSATION, self.cfg.command_topic: COMMAND}
         self._kind[i], self._usual[i] = kinds.get(m.topic, GROUND_TRUTH), False
 
@@ -126,19 +131,21 @@ class Chunk:
     def _joint_states(self, idx: list[int]) -> None:
         groups, singles = self._read(idx)
         for g in groups:
-            self._joint_rows(g.index, g.template.name, g.stamps(), g.cols["position"], g.cols["velocity"])
+            self._joint_rows(g.index, g.template.name, g.stamps(), g.cols["position"], g.cols["velocity"],
+                             lambda j, g=g: g.value(j))
         for i, v in singles.items():
             pos, vel = np.asarray(v.position, np.float64)[None], np.asarray(v.velocity, np.float64)[None]
-            self._joint_rows([i], v.name, np.array([v.stamp_ns], np.int64), pos, vel)
+            self._joint_rows([i], v.name, np.array([v.stamp_ns], np.int64), pos, vel, lambda j, v=v: v)
 
     def _joint_rows(self, places: list[int], names: Sequence[str], stamps: np.ndarray, pos: np.ndarray,
-                    vel: np.ndarray) -> None:
-        """Joint states of one list of names: every configured joint (JOINTS), none (FOREIGN), or some (unusual)."""
+                    vel: np.ndarray, value) -> None:
+        """Joint states of one list of names: every configured joint (JOINTS), none (FOREIGN), or some
+        (unusual; ``value(j)``: the j-th's decoded value)."""
         index = {nm: k for k, nm in enumerate(names)}
         src = [index[nm] for nm in self.cfg.joint_names if nm in index]
         if pos.shape[1] != len(names) or 0 < len(src) < self.cfg.n_joints:   # invalid, or split: one by one
-            for i in places:
-                self._unusual(i, self.messages[i])
+            for j, i in enumerate(places):
+                self._unusual(i, self.messages[i], value(j))
             return
         n = self.cfg.n_joints
         if not src:
