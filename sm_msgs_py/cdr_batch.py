@@ -131,12 +131,11 @@ def read_columns(raws: Sequence[bytes], type_name: str) -> tuple[list[Group], di
     """The payloads as column groups where they share a layout, and the rest read alone: ``{place:
     cdr.read's value, or its ValueError, or None}`` (another encapsulation: rclpy reads it)."""
     batched = _BATCHED.get(type_name)
-    by_length: dict[int, list[int]] = {}
-    for i, r in enumerate(raws):
-        by_length.setdefault(len(r), []).append(i)
+    lengths = np.fromiter(map(len, raws), np.int64, len(raws))
     groups: list[Group] = []
     alone: dict[int, Any] = {}
-    for idx in by_length.values():
+    for length in np.unique(lengths).tolist():
+        idx = np.flatnonzero(lengths == length).tolist()
         group = _group([raws[i] for i in idx], type_name, batched[0]) if batched and len(idx) >= MIN_GROUP else None
         kept = set()
         if group is not None:

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .readings import Stamped
-from .segmentation import wrap
+from .segmentation import hold_speed, wrap
 
 if TYPE_CHECKING:
     from .batch_streams import StreamPass
@@ -75,7 +75,8 @@ def _hold(p: "Pairer", stamps: list, err: np.ndarray, vel: np.ndarray, ratio: np
         prev = j
         if not win.add(stamps[j], err[j], vel[j]):
             continue
-        speed = win.speed()
+        lo = j + 1 - len(win)     # the window: the last states of this run, rows of the arrays
+        speed = hold_speed(stamps[lo:j + 1], err[lo:j + 1], vel[lo:j + 1])
         if speed is not None and bool((speed <= p.vthr).all()):
             return j, j
         p._note(ratios[j], err[j], speed)

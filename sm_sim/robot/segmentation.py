@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import TYPE_CHECKING, Optional
+from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
 
@@ -48,25 +48,33 @@ class HoldWindow:
         return np.mean(np.stack([x[1] for x in self._w]), axis=0)
 
     def speed(self) -> Optional[np.ndarray]:
-        """Per joint |velocity| over the window: the mean reported velocity, or where the latest
-        state reports none, the least-squares slope of the positions (None: not known yet)."""
+        """Per joint |velocity| over the window (:func:`hold_speed`)."""
         win = self._w
-        vel = np.stack([w[2] for w in win])
-        ok = np.isfinite(vel)
-        count = ok.sum(axis=0)
-        speed = np.abs(np.where(ok, vel, 0.0).sum(axis=0) / np.maximum(count, 1))
-        need = ~np.isfinite(vel[-1])
-        if need.any():
-            if len(win) < 2:
-                return None
-            t = np.array([w[0] for w in win], dtype=np.float64) * 1e-9
-            t -= t.mean()
-            denom = float(np.dot(t, t))
-            if denom <= 0:
-                return None
-            e = np.stack([w[1] for w in win])[:, need]
-            speed[need] = np.abs(t @ (e - e.mean(axis=0)) / denom)
-        return speed
+        return hold_speed([w[0] for w in win], np.stack([w[1] for w in win]), np.stack([w[2] for w in win]))
+
+    def __len__(self) -> int:
+        return len(self._w)
+
+
+def hold_speed(stamps: Sequence[int], err: np.ndarray, vel: np.ndarray) -> Optional[np.ndarray]:
+    """Per joint |velocity| over a hold window of states (rows; stamps in ns): the mean reported
+    velocity, or where the latest state reports none, the least-squares slope of the positions
+    (None: not known yet). Rows of one matrix or stacked rows: the same arithmetic, the same bits."""
+    ok = np.isfinite(vel)
+    count = ok.sum(axis=0)
+    speed = np.abs(np.where(ok, vel, 0.0).sum(axis=0) / np.maximum(count, 1))
+    need = ~np.isfinite(vel[-1])
+    if need.any():
+        if len(stamps) < 2:
+            return None
+        t = np.array(stamps, dtype=np.float64) * 1e-9
+        t -= t.mean()
+        denom = float(np.dot(t, t))
+        if denom <= 0:
+            return None
+        e = err[:, need]
+        speed[need] = np.abs(t @ (e - e.mean(axis=0)) / denom)
+    return speed
 
 
 class CommandSegmentation:

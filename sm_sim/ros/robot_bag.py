@@ -149,24 +149,26 @@ def _log_time_order(messages: Iterable) -> Iterator[list]:
     the rest of the file goes through the window message by message."""
     it = iter(messages)
     held: list = []                      # not released yet: in (log time, file order)
-    times = np.zeros(0, np.int64)
+    times = sizes = np.zeros(0, np.int64)
     newest = None
     while True:
         block = list(itertools.islice(it, REORDER_BLOCK))
         if not block:
             break
         t = np.fromiter((m.log_time_ns for m in block), np.int64, len(block))
+        size = np.fromiter((len(m.message) for m in block), np.int64, len(block))
         before = np.maximum.accumulate(np.concatenate(([t[0] if newest is None else newest], t)))
-        size = sum(len(m.message) for m in held) + sum(len(m.message) for m in block)
-        if not ((t >= before[:-1] - REORDER_NS).all() and size <= REORDER_BYTES):
+        if not ((t >= before[:-1] - REORDER_NS).all() and int(sizes.sum() + size.sum()) <= REORDER_BYTES):
             yield from _window_order(held, times, block, it, newest)
             return
         newest = int(before[-1])
-        held, times = held + block, np.concatenate([times, t])
-        order = np.argsort(times, kind="stable")
-        cut = int(np.searchsorted(times[order], newest - REORDER_NS, side="left"))
-        yield [held[i] for i in order[:cut]]
-        held, times = [held[i] for i in order[cut:]], times[order[cut:]]
+        held, times, sizes = held + block, np.concatenate([times, t]), np.concatenate([sizes, size])
+        if not (times[1:] >= times[:-1]).all():      # out of order within the window: sort (stable)
+            order = np.argsort(times, kind="stable")
+            held, times, sizes = [held[i] for i in order], times[order], sizes[order]
+        cut = int(np.searchsorted(times, newest - REORDER_NS, side="left"))
+        yield held[:cut]
+        held, times, sizes = held[cut:], times[cut:], sizes[cut:]
     yield held
 
 

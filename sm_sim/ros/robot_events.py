@@ -7,7 +7,7 @@ does not parse, or a command the config refuses, is skipped as the per-message f
 a hold or a setpoint is no sample. What the arrays cannot say is marked unusual, its value kept."""
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Optional, Sequence
 
 import numpy as np
 
@@ -29,7 +29,8 @@ class Chunk:
         self.messages, self.cfg, self.want = messages, cfg, want
         self.skipped: dict[int, ContractError] = {}
         self._values: dict[int, Any] = {}            # decoded already (message place -> value)
-        self._in_group: dict[int, tuple] = {}        # or read as a row of a column group: (group, row)
+        self._groups: list = []                       # or read as a row of a column group
+        self._in_group: Optional[dict[int, tuple]] = None   # message place -> (group, row), made when asked
         n = len(messages)
         self._kind = np.full(n, -1, np.int8)          # -1: no event (skipped, or a hold)
         self._row = np.zeros(n, np.intp)
@@ -61,6 +62,8 @@ class Chunk:
         i = int(self.place[event])
         value = self._values.get(i)
         if value is None:
+            if self._in_group is None:
+                self._in_group = {i: (g, j) for g in self._groups for j, i in enumerate(g.index)}
             g, j = self._in_group[i]
             value = g.value(j)
         return self.messages[i], value
@@ -73,7 +76,7 @@ class Chunk:
         groups, alone = cdr_batch.read_columns([self.messages[i].message for i in idx], type_name)
         for g in groups:
             g.index = [idx[j] for j in g.index]
-            self._in_group.update((i, (g, j)) for j, i in enumerate(g.index))
+        self._groups += groups
         singles = {}
         for j, v in alone.items():
             i = idx[j]
