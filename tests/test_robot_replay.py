@@ -265,7 +265,7 @@ def test_offline_pairing_benchmark_runs_both_sides_and_pairs_its_bag(capsys):
     assert "ratio (ours / rosbags):" in out
 
 
-def _rough_session(path, commands: int = 80, seed: int = 7, split: float = 0.5):
+def _rough_session(path, commands: int = 80, seed: int = 7, split: float = 0.5, image: bool = False):
     """A session with what real drivers do to the streams: joint states split over two messages (one
     half sometimes lost), NaN positions, zero stamps, log times out of order by up to 30 ms, scans with
     inf and NaN rays, moves that outlast the next command. Returns the written messages in file order."""
@@ -301,6 +301,15 @@ def _rough_session(path, commands: int = 80, seed: int = 7, split: float = 0.5):
             else:
                 out.append(js(ns, stamp, ["joint3", "gripper", "joint1", "joint2"], [q[2], 0.0, q[0], q[1]],
                               np.full(4, np.nan)))
+        elif image:                  # a 4x3 rgb8 camera (now and then another size: invalid when paired)
+            w = 4 if rng.random() > 0.02 else 5
+            px = np.clip(128 + 100 * np.resize(pos, 3 * w * 3), 0, 255).astype(np.uint8)
+            out.append(("/scan", "sensor_msgs/msg/Image", t + 1_000_000, T["sensor_msgs/msg/Image"](
+                header=header(t - 2_000_000, "camera"), height=3, width=w, encoding="rgb8", is_bigendian=0,
+                step=3 * w, data=px)))
+            out.append(("/tip_position", "geometry_msgs/msg/PointStamped", t + 400_000, T[
+                "geometry_msgs/msg/PointStamped"](header=header(t, "base"), point=T["geometry_msgs/msg/Point"](
+                    x=float(pos[0]), y=float(pos[1]), z=0.0))))
         else:
             r = (1.0 + pos.sum() + np.arange(10)).astype(np.float32)
             r[rng.integers(10)] = rng.choice([np.inf, np.nan, 5.0], p=[0.03, 0.02, 0.95])
@@ -317,8 +326,8 @@ def _rough_session(path, commands: int = 80, seed: int = 7, split: float = 0.5):
     return out
 
 
-@pytest.mark.parametrize("split", [0.5, 0.001])
-def test_the_streamed_pairing_equals_the_pairer_fed_every_message_in_log_time_order(tmp_path, split):
+@pytest.mark.parametrize("split, image", [(0.5, False), (0.001, False), (0.001, True)])
+def test_the_streamed_pairing_equals_the_pairer_fed_every_message_in_log_time_order(tmp_path, split, image):
     """What the offline path's speed work must keep (issue 22): its reorder window, its own CDR
     readers and its feeding give exactly what the pairing core gives when fed every message of the
     bag in log-time order, each decoded by rosbags: the same transitions, bit for bit, and the
@@ -327,11 +336,13 @@ def test_the_streamed_pairing_equals_the_pairer_fed_every_message_in_log_time_or
     from sm_sim.robot import HeldOut, Pairer
     from sm_sim.ros import robot_io
     from sm_sim.ros.robot_bag import pair_robot_bags
-    cfg = robot_config_from_dict({**CONFIG, "ground_truth": {"topic": "/tip_position", "held_out": 10}})
-    msgs = _rough_session(tmp_path / "rough", split=split)
+    sensation = {"topic": "/scan", "type": "Image", "size": 36} if image else CONFIG["sensation"]
+    cfg = robot_config_from_dict({**CONFIG, "sensation": sensation,
+                                  "ground_truth": {"topic": "/tip_position", "held_out": 10}})
+    msgs = _rough_session(tmp_path / "rough", split=split, image=image)
     got = pair_robot_bags([tmp_path / "rough"], cfg)
     (report,) = got.bags     # half the joint states split (or NaN, or zero-stamped): one by one; few: mostly batched
-    assert (report["batched"] > 0.6 * sum(report["messages"].values())) == (split < 0.1)
+    assert (report["batched"] > 0.6 * sum(report["messages"].values())) == (split < 0.1 and not image)  # images: one by one
     ref = Pairer(cfg)
     ns_of = lambda h: h.stamp.sec * 10**9 + h.stamp.nanosec  # noqa: E731
     for topic, _, log, m in sorted(msgs, key=lambda x: x[2]):   # stable: equal log times keep file order
@@ -340,6 +351,11 @@ def test_the_streamed_pairing_equals_the_pairer_fed_every_message_in_log_time_or
             ref.command(np.array([m.points[-1].positions[index[n]] for n in NAMES]), log)
         elif topic == "/joint_states":
             ref.joint_state(list(m.name), np.array(m.position), np.array(m.velocity), ns_of(m.header), log)
+        elif topic == "/scan" and image:
+            frame = cdr.ImageData(ns_of(m.header), m.header.frame_id, m.height, m.width, m.encoding, m.is_bigendian,
+                                  m.step, m.data)
+            values, stamp, _ = robot_io.sensation_values(frame, cfg)
+            ref.sensation(values, stamp, log)
         elif topic == "/scan":
             scan = cdr.LaserScanData(ns_of(m.header), m.header.frame_id, m.angle_min, m.angle_max, m.angle_increment,
                                      m.time_increment, m.scan_time, m.range_min, m.range_max, m.ranges, m.intensities)
@@ -353,7 +369,7 @@ def test_the_streamed_pairing_equals_the_pairer_fed_every_message_in_log_time_or
     counters = {k: v for k, v in got.counters.items() if k not in ("sessions", "held_out_states")}
     assert counters == ref.counters()
     assert ref.counters()["rejected.stamp_backwards"] > 50 and ref.counters()["failed.preempted"] > 3
-    assert ref.counters()["rejected.invalid_reading"] > 10 and ref.counters()["rejected.zero_stamp"] >= (10 if split > 0.1 else 0)
+    assert ref.counters()["rejected.invalid_reading"] > (0 if image else 10) and ref.counters()["rejected.zero_stamp"] >= (10 if split > 0.1 else 0)
     assert len(want) == len(got.m_t) > 15
     for field in ("m_t", "s_t", "m_t1", "s_t1"):
         assert np.stack([getattr(t, field) for t in want]).astype(np.float32).tobytes() == getattr(got, field).tobytes()

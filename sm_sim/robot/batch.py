@@ -38,8 +38,8 @@ def batchable(p: Pairer, ev: Events, spans: list[tuple[int, int]]) -> np.ndarray
     per = lambda mask: np.add.reduceat(mask.astype(np.int64), starts)  # noqa: E731 - per interval
     sens = ev.kind == SENSATION
     nbytes = np.zeros(len(ev), np.int64)
-    rows = ev.row[sens]
-    nbytes[sens] = np.where(ev.sens_valid[rows], ev.sens_values.shape[1] * 4, 0)
+    usual = sens & ev.usual                 # (an unusual one has no row: its interval is not batched anyway)
+    nbytes[usual] = np.where(ev.sens_valid[ev.row[usual]], ev.sens_values.shape[1] * 4, 0)
     return ((per(~ev.usual) == 0) & (per(sens) < SENSATION_BUFFER)
             & (per(ev.kind == GROUND_TRUTH) < SENSATION_BUFFER) & (per(nbytes) <= p.buffer_bytes))
 
@@ -52,9 +52,9 @@ def _mark_unusual(p: Pairer, ev: Events) -> None:
                                   ((SENSATION,), ev.sens_stamp, p.cfg.sensation_stamp_source != "arrival"),
                                   ((GROUND_TRUTH,), ev.gt_stamp, not p.gt_arrival)):
         if header:
-            at = np.flatnonzero(np.isin(ev.kind, kinds))
+            at = np.flatnonzero(np.isin(ev.kind, kinds) & ev.usual)      # (an unusual message has no row)
             bad[at] |= stamps[ev.row[at]] == 0
-    at = np.flatnonzero(ev.kind == JOINTS)
+    at = np.flatnonzero((ev.kind == JOINTS) & ev.usual)
     bad[at] |= ~np.isfinite(ev.js_pos[ev.row[at]]).all(axis=1)
     ev.usual &= ~bad
 

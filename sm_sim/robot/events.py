@@ -17,7 +17,7 @@ COMMAND, JOINTS, FOREIGN, SENSATION, GROUND_TRUTH = range(5)   # FOREIGN: a join
 class Events:
     kind: np.ndarray                 # int8 per message
     arrival: np.ndarray              # int64 log time (ns)
-    row: np.ndarray                  # the message's row in its kind's table
+    row: np.ndarray                  # the message's row in its kind's table (a usual message's only)
     usual: np.ndarray                # bool: False sends its interval to the Pairer message by message
     targets: list = field(default_factory=list)          # COMMAND rows: targets in the config's joint order
     js_stamp: np.ndarray = None      # JOINTS and FOREIGN rows: header stamps (ns)

@@ -31,7 +31,7 @@ from sm_sim.robot import HeldOut, Pairer, RobotConfig, batch
 REORDER_NS = 2_000_000_000   # log-time window within which a bag's messages are put back in order
 REORDER_BYTES = 32 * 2**20    # ... and the most payload that window holds (2 s of a 640x480 camera is 55 MB)
 REORDER_BLOCK = 4096          # messages put in log-time order together
-PAIR_CHUNK = 4096             # messages paired together (cut before a command)
+PAIR_CHUNK, PAIR_BYTES = 4096, 4 * 2**20   # messages paired together (cut before a command), and their payload
 
 
 class RobotBagError(ValueError):
@@ -152,7 +152,7 @@ def _log_time_order(messages: Iterable) -> Iterator[list]:
     times = sizes = np.zeros(0, np.int64)
     newest = None
     while True:
-        block = list(itertools.islice(it, REORDER_BLOCK))
+        block = _block(it)
         if not block:
             break
         t = np.fromiter((m.log_time_ns for m in block), np.int64, len(block))
@@ -172,12 +172,24 @@ def _log_time_order(messages: Iterable) -> Iterator[list]:
     yield held
 
 
+def _block(it: Iterator) -> list:
+    """The next REORDER_BLOCK messages, or fewer holding PAIR_BYTES of payload (a camera's)."""
+    out, size = [], 0
+    for m in it:
+        out.append(m)
+        size += len(m.message)
+        if len(out) >= REORDER_BLOCK or size >= PAIR_BYTES:
+            break
+    return out
+
+
 def _window_order(held: list, times: np.ndarray, block: list, rest: Iterable, newest) -> Iterator[list]:
     """The reorder window message by message (a heap), from the held messages on."""
     heap = [(int(t), i, m) for i, (t, m) in enumerate(zip(times.tolist(), held))]    # sorted: a heap already
     size = sum(len(m.message) for m in held)
     seq = len(heap)
     out: list = []
+    out_bytes = 0
     for m in itertools.chain(block, rest):
         newest = m.log_time_ns if newest is None else max(newest, m.log_time_ns)
         heapq.heappush(heap, (m.log_time_ns, seq, m))   # seq: equal times keep file order
@@ -186,10 +198,11 @@ def _window_order(held: list, times: np.ndarray, block: list, rest: Iterable, ne
         while heap and (heap[0][0] < newest - REORDER_NS or size > REORDER_BYTES):
             first = heapq.heappop(heap)[2]
             size -= len(first.message)
+            out_bytes += len(first.message)
             out.append(first)
-        if len(out) >= REORDER_BLOCK:
+        if len(out) >= REORDER_BLOCK or out_bytes >= PAIR_BYTES:
             yield out
-            out = []
+            out, out_bytes = [], 0
     yield out + [heapq.heappop(heap)[2] for _ in range(len(heap))]
 
 
@@ -201,24 +214,35 @@ class _Feeder:
         self.path, self.pairer, self.cfg, self.want, self.take, self.skipped = path, pairer, cfg, want, take, skipped
         self.counts = {t: 0 for t in want}
         self.pending: list = []
+        self.pending_bytes = 0
         self.batched = 0                  # messages paired in batches (the rest one by one)
 
     def add(self, block: list) -> None:
-        self.pending += block
-        if len(self.pending) < PAIR_CHUNK:
+        for start in range(0, len(block), PAIR_CHUNK // 4):     # a camera's block: paired a part at a time
+            part = block[start:start + PAIR_CHUNK // 4]
+            self.pending += part
+            self.pending_bytes += sum(len(m.message) for m in part)
+            self._pair_some()
+
+    def _pair_some(self) -> None:
+        """Pair the pending messages up to the last command, once there are PAIR_CHUNK of them or
+        PAIR_BYTES of payload (all of them when there is no command in 8 chunks, or in the bytes)."""
+        full = self.pending_bytes >= PAIR_BYTES
+        if len(self.pending) < PAIR_CHUNK and not full:
             return
         cut = next((i for i in range(len(self.pending) - 1, 0, -1) if self.pending[i].topic == self.cfg.command_topic),
                    None)
         if cut is None:
-            if len(self.pending) < 8 * PAIR_CHUNK:
+            if len(self.pending) < 8 * PAIR_CHUNK and not full:
                 return
             cut = len(self.pending)
         self._pair(self.pending[:cut])
         self.pending = self.pending[cut:]
+        self.pending_bytes = sum(len(m.message) for m in self.pending)
 
     def flush(self) -> None:
         self._pair(self.pending)
-        self.pending = []
+        self.pending, self.pending_bytes = [], 0
 
     def _pair(self, msgs: list) -> None:
         if not msgs:
