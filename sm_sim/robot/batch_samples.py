@@ -116,35 +116,39 @@ def _try(p: "Pairer", sp: "StreamPass", ev: "Events", e: int, sens: tuple, gt: t
     """The Pairer's ``_try_complete`` at run place ``e``; True when the sample is done (either way)."""
     s = p._sample
     if s.sensation is None:
-        i = taken[0]
-        if i >= len(sens[0]) or sens[0][i] > e:
-            return False
-        reason, detail = sp.verdict("sensation", e)
-        if reason:
-            p._fail(reason, detail)
-            return True
-        taken[0] += 1
-        row = sens[2][i]
-        if not ev.sens_valid[row]:
-            p._fail("invalid_reading", "the first reading after settling was invalid")
-            return True
-        s.sensation, s.sensation_stamp_ns = ev.sens_values[row].copy(), sens[1][i]
+        got = _take(p, sp, e, "sensation", sens, taken, 0, ev.sens_valid, ev.sens_values,
+                    ("invalid_reading", "the first reading after settling was invalid"))
+        if got is None or got is False:
+            return got is False
+        s.sensation, s.sensation_stamp_ns = got
     if p.gt_dims and s.ground_truth is None:
-        i = taken[1]
-        if i >= len(gt[0]) or gt[0][i] > e:
-            return False
-        reason, detail = sp.verdict("ground_truth", e)
-        if reason:
-            p._fail(reason, detail)
-            return True
-        taken[1] += 1
-        row = gt[2][i]
-        if not ev.gt_valid[row]:
-            p._fail("ground_truth_missing", "the first position after settling was invalid")
-            return True
-        s.ground_truth = ev.gt_values[row].copy()
+        got = _take(p, sp, e, "ground_truth", gt, taken, 1, ev.gt_valid, ev.gt_values,
+                    ("ground_truth_missing", "the first position after settling was invalid"))
+        if got is None or got is False:
+            return got is False
+        s.ground_truth = got[0]
     p._complete()
     return True
+
+
+def _take(p: "Pairer", sp: "StreamPass", e: int, stream: str, queue: tuple, taken: list, k: int,
+          valid: np.ndarray, values: np.ndarray, invalid: tuple[str, str]):
+    """The stream's next reading for the sample at run place ``e`` (``queue``: places, stamps, rows;
+    ``taken[k]`` how many it has used): None while none has come, False when the sample failed on
+    it (the stream's clock, or an invalid reading), else (value, stamp)."""
+    i = taken[k]
+    places, stamps, rows = queue
+    if i >= len(places) or places[i] > e:
+        return None
+    reason, detail = sp.verdict(stream, e)
+    if reason:
+        p._fail(reason, detail)
+        return False
+    taken[k] += 1
+    if not valid[rows[i]]:
+        p._fail(*invalid)
+        return False
+    return values[rows[i]].copy(), stamps[i]
 
 
 def _buffer(p: "Pairer", sp: "StreamPass", ev: "Events", c: int, d: int, since: int, skip_s: int, skip_g: int) -> None:
