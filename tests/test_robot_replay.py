@@ -373,3 +373,23 @@ def test_the_streamed_pairing_equals_the_pairer_fed_every_message_in_log_time_or
     assert len(want) == len(got.m_t) > 15
     for field in ("m_t", "s_t", "m_t1", "s_t1"):
         assert np.stack([getattr(t, field) for t in want]).astype(np.float32).tobytes() == getattr(got, field).tobytes()
+
+
+def test_a_command_outside_the_limits_is_skipped_naming_its_joint_and_loses_nothing_else(tmp_path):
+    """A recorded command beyond the config's joint limits is no sample: it is reported skipped
+    (bag, topic, its place among the commands, the joint and the limits), as the bridge refuses it
+    live, and the rest of the bag still pairs (batched)."""
+    from sm_sim.ros.robot_bag import pair_robot_bags
+    cfg = robot_config_from_dict({**CONFIG, "ground_truth": {"topic": "/tip_position", "held_out": 10}})
+    msgs = _rough_session(tmp_path / "clean", commands=60, split=0.001)
+    cmds = [k for k, m in enumerate(msgs) if m[0] == "/arm_controller/joint_trajectory"]
+    topic, type_name, ns, m = msgs[cmds[7]]
+    m.points[-1].positions[1] = 4.5                               # joint2 beyond its high limit of 3.0
+    write_rosbags(tmp_path / "out", msgs, single_file=False)
+    clean = pair_robot_bags([tmp_path / "clean"], cfg)
+    got = pair_robot_bags([tmp_path / "out"], cfg)
+    (skip,) = got.skipped
+    assert (skip["topic"], skip["index"], skip["log_time_ns"], skip["field"]) == (topic, 7, ns, "command[joint2]")
+    assert "4.5" in skip["reason"] and "outside the configured limits [-3.0, 3.0]" in skip["reason"]
+    assert got.bags[0]["batched"] > 0.6 * sum(got.bags[0]["messages"].values())
+    assert len(clean.m_t) - 1 <= len(got.m_t) <= len(clean.m_t) and len(got.m_t) > 8

@@ -131,13 +131,7 @@ class RobotBridgeNode(SmNode):
         if robot_io.is_setpoint(msg):   # a forward stream on its way: its last setpoint is the command
             self.setpoints += 1
             return
-        target, _ = robot_io.decode_command(msg, self.cfg.joint_names)
-        out = (target < self.cfg.low) | (target > self.cfg.high)
-        if out.any():
-            i = int(np.flatnonzero(out)[0])
-            raise ContractError(f"command[{self.cfg.joint_names[i]}]", float(target[i]),
-                                f"outside the configured limits [{self.cfg.low[i]}, {self.cfg.high[i]}]")
-        self.pairer.command(target, self.now_ns())
+        self.pairer.command(robot_io.command_target(msg, self.cfg), self.now_ns())
         self._after()
 
     def on_speed_scaling(self, msg) -> None:

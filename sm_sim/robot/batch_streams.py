@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Optional
 import numpy as np
 
 from .events import COMMAND, FOREIGN, GROUND_TRUTH, JOINTS, SENSATION, Events
+from .pairing import skew_verdict
 
 if TYPE_CHECKING:
     from .pairing import Pairer
@@ -136,7 +137,6 @@ class StreamPass:
 
     def verdict(self, stream: str, e: int) -> tuple[str, str]:
         """The skew verdict on ``stream`` at run place ``e`` (after that message's own latency)."""
-        from .pairing import skew_verdict
         watch = self.sens if stream == "sensation" else self.gt
         return skew_verdict(self.p, stream, watch.latency_at(e), self.js.floor_at(e))
 

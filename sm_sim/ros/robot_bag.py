@@ -272,12 +272,7 @@ def _feed(pairer: Pairer, cfg: RobotConfig, topic: str, msg: Any, log_time: int)
     if topic == cfg.command_topic:
         if robot_io.is_hold(msg) or robot_io.is_setpoint(msg):
             return
-        target, _ = robot_io.decode_command(msg, cfg.joint_names)
-        out = (target < cfg.low) | (target > cfg.high)
-        if out.any():
-            i = int(np.flatnonzero(out)[0])
-            raise ContractError(f"command[{cfg.joint_names[i]}]", float(target[i]), "outside the configured limits")
-        pairer.command(target, log_time)
+        pairer.command(robot_io.command_target(msg, cfg), log_time)
     elif topic == cfg.joint_state_topic:
         names, pos, vel, stamp = robot_io.joint_state_values(msg)
         pairer.joint_state(names, pos, vel, stamp, log_time)

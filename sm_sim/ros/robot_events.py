@@ -117,15 +117,9 @@ class Chunk:
                 msg = robot_io.decode_raw(m.message, self.want[m.topic])
                 if robot_io.is_hold(msg) or robot_io.is_setpoint(msg):
                     continue
-                target, _ = robot_io.decode_command(msg, cfg.joint_names)
+                target = robot_io.command_target(msg, cfg)
             except ContractError as exc:
                 self.skipped[i] = exc
-                continue
-            out = (target < cfg.low) | (target > cfg.high)
-            if out.any():
-                j = int(np.flatnonzero(out)[0])
-                self.skipped[i] = ContractError(f"command[{cfg.joint_names[j]}]", float(target[j]),
-                                                "outside the configured limits")
                 continue
             self._values[i] = msg
             self._kind[i], self._row[i] = COMMAND, len(self._targets)

@@ -196,6 +196,19 @@ def decode_command(msg: Any, joint_names: Sequence[str]) -> tuple[np.ndarray, Op
     return v, d.sec + d.nanosec * 1e-9
 
 
+
+def command_target(msg: Any, cfg: RobotConfig) -> np.ndarray:
+    """A command's target in the config's joint order, refused (naming the joint) outside the
+    configured limits: the bridge and the offline pairing take a command by the same rule."""
+    target, _ = decode_command(msg, cfg.joint_names)
+    out = (target < cfg.low) | (target > cfg.high)
+    if out.any():
+        i = int(np.flatnonzero(out)[0])
+        raise ContractError(f"command[{cfg.joint_names[i]}]", float(target[i]),
+                            f"outside the configured limits [{cfg.low[i]}, {cfg.high[i]}]")
+    return target
+
+
 # ------------------------------------------------------------------ joint states, sensations
 def _stamp_ns(msg: Any) -> int:
     """A message's header stamp, from an rclpy message or from :func:`cdr.read`'s values."""
