@@ -55,9 +55,13 @@ def _laser_scan_layout(buf: bytes) -> list[tuple[str, int, int, str]]:
     return fields
 
 
-def _stamps(cols: dict) -> list[int]:
+def _stamp_ns(cols: dict) -> np.ndarray:
     """Header stamps in ns, as cdr reads them (sec is signed)."""
-    return Group([], None, cols).stamps().tolist()
+    return cols["sec"][:, 0].astype(np.int64) * 1_000_000_000 + cols["nanosec"][:, 0]
+
+
+def _stamps(cols: dict) -> list[int]:
+    return _stamp_ns(cols).tolist()
 
 
 def _joint_state_rows(template: cdr.JointStateData, cols: dict) -> list:
@@ -117,7 +121,7 @@ class Group:
 
     def stamps(self) -> np.ndarray:
         """Header stamps in ns (sec is signed), as cdr reads them."""
-        return self.cols["sec"][:, 0].astype(np.int64) * 1_000_000_000 + self.cols["nanosec"][:, 0]
+        return _stamp_ns(self.cols)
 
 
 def _one(raw: bytes, type_name: str) -> Any:
